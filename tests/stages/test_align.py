@@ -191,6 +191,59 @@ def test_irls_rejects_outliers() -> None:
     assert fit.weights[bad].mean() < 0.2 < fit.weights[~bad].mean()
 
 
+def _offset_pairs(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, RigidTransform, np.ndarray]:
+    """20 'joints' whose small motion (~5 cm) is seen exactly, each with a constant 2 cm view bias."""
+    rng = np.random.default_rng(seed)
+    n_joints, n_frames = 20, 300
+    means = rng.uniform(-0.4, 0.4, (n_joints, 3)) * np.array([0.6, 2.0, 0.3])
+    motion = rng.normal(0.0, 0.05, (n_frames, n_joints, 3))
+    src = (means[None] + motion).reshape(-1, 3)
+    joint = np.tile(np.arange(n_joints), n_frames)
+    truth = RigidTransform(Rotation.from_rotvec([0.2, -0.9, 0.4]).as_matrix(), np.array([1.5, 0.2, 2.3]))
+    bias = rng.normal(0.0, 0.02, (n_joints, 3))
+    return src, truth.apply(src) + bias[joint], joint, truth, bias
+
+
+def test_free_joint_offsets_recover_the_rotation_exactly() -> None:
+    """Constant per-joint biases and no noise: with free offsets (a flat prior) the rotation
+    comes from the motion alone and is exact; plain Procrustes is tilted by the biases."""
+    from dataclasses import replace
+
+    src, dst, joint, truth, bias = _offset_pairs(5)
+    rp = replace(AlignParams().rigid, robust="none", bias_prior_m=1e6)
+    fit = fit_rigid(src, dst, rp, joint=joint)
+    assert rot_err_deg(fit.transform, truth) < 1e-6
+    # the translation's gauge: the offsets average out over the joints (pair-weighted)
+    assert np.allclose(fit.transform.translation, truth.translation + bias.mean(axis=0), atol=1e-6)
+    plain = fit_rigid(src, dst, replace(rp, joint_offsets=False), joint=joint)
+    assert rot_err_deg(plain.transform, truth) > 0.5
+
+
+def test_joint_offsets_closed_form_is_the_map_minimum() -> None:
+    """With a finite prior the closed form minimises sum w|R p + t + d - q|^2 + shrink sum |d|^2:
+    every perturbation of (R, t) with the offsets re-optimised costs more."""
+    from kinlog.stages.align.rigid import _procrustes_offsets
+
+    src, dst, joint, _truth, _bias = _offset_pairs(6)
+    dst = dst + np.random.default_rng(7).normal(0.0, 0.01, dst.shape)
+    w = np.ones(len(src))
+    shrink = 40.0
+
+    def cost(rot: np.ndarray, t: np.ndarray) -> float:
+        r = src @ rot.T + t - dst
+        sums = np.stack([np.bincount(joint, weights=r[:, k]) for k in range(3)], axis=1)
+        d = -sums / (np.bincount(joint) + shrink)[:, None]
+        return float(np.sum((r + d[joint]) ** 2) + shrink * np.sum(d ** 2))
+
+    tf, off = _procrustes_offsets(src, dst, w, joint, 20, shrink)
+    best = cost(tf.rotation, tf.translation)
+    r0 = src @ tf.rotation.T + tf.translation + off - dst
+    assert np.isclose(float(np.sum(r0 ** 2) + shrink * np.sum(off[:20] ** 2)) , best, rtol=1e-9)
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        rot = Rotation.from_rotvec(rng.normal(0, 1e-3, 3)).as_matrix() @ tf.rotation
+        assert cost(rot, tf.translation + rng.normal(0, 1e-3, 3)) > best
+
 def test_rigid_degenerate_raises() -> None:
     rng = np.random.default_rng(4)
     src = np.zeros((1000, 3))

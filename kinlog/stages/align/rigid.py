@@ -85,52 +85,47 @@ def _rotation_from(h: np.ndarray) -> np.ndarray:
 
 
 def _procrustes_offsets(src: np.ndarray, dst: np.ndarray, w: np.ndarray, joint: np.ndarray | None,
-                        n_groups: int, shrink: float, off0: np.ndarray | None = None,
-                        inner: int = 1) -> tuple[RigidTransform, np.ndarray]:
+                        n_groups: int, shrink: float) -> tuple[RigidTransform, np.ndarray]:
     """Rigid fit with (optionally) a constant offset per joint: (transform, per-pair offset).
 
-    The offsets are the MAP estimate under a Gaussian prior (``shrink`` = noise variance /
-    prior variance, per effective sample): d_j = sum_j w e / (W_j + shrink). ``shrink = 0``
-    gives free offsets (the rotation then comes only from each joint's motion about its
-    mean); a large ``shrink`` gives plain Procrustes. Alternates offsets and Procrustes.
-    ``off0``: the previous per-pair offsets (constant per joint), or None.
-
-    Everything the alternation needs is a per-joint weighted sum (W_j, S_j = sum w src,
-    D_j = sum w dst) plus one 3x3 moment M = sum w src dst^T, gathered in one pass over the
-    pairs: shifting dst by d_j changes D_j by W_j d_j and M by S_j d_j^T, and the offsets'
-    residual sums are D_j - R S_j - W_j t. The inner iterations then cost O(n_joints).
+    Minimises sum_i w_i |R src_i + t + d_j(i) - dst_i|^2 + shrink * sum_j |d_j|^2, the MAP
+    estimate of a per-joint offset under a Gaussian prior (``shrink`` = noise variance / prior
+    variance, per effective sample), in closed form. For fixed (R, t) the best offset is
+    d_j = -sum_j w r / (W_j + shrink) (r the residual without offset); putting it back splits
+    the cost into the scatter of each joint about its own weighted mean, which only the
+    rotation sees (the joint's motion), plus the joint means' misfit with the weight
+    lambda_j = W_j shrink / (W_j + shrink). Both are weighted squared distances under the same
+    rigid motion, so one weighted Procrustes (one SVD) of the two cross-covariances together
+    is the exact minimiser: ``shrink = 0`` gives free offsets (rotation from the motion
+    alone), a large ``shrink`` plain Procrustes. (An alternation between offsets and
+    Procrustes converges very slowly here, because the motion pins the rotation weakly: it
+    stopped ~0.3 deg off on bias-only data where this is exact.)
     """
     if joint is None:
         return weighted_procrustes(src, dst, w), np.zeros_like(src)
     ws_j = np.bincount(joint, weights=w, minlength=n_groups)
-    s_j = np.stack([np.bincount(joint, weights=w * src[:, k], minlength=n_groups) for k in range(3)], axis=1)
-    d_j = np.stack([np.bincount(joint, weights=w * dst[:, k], minlength=n_groups) for k in range(3)], axis=1)
-    moment = (src * w[:, None]).T @ dst
     ws = float(ws_j.sum())
     if not ws > 0:
         raise StageError("rigid fit: all pair weights are zero")
-    s_tot = s_j.sum(axis=0)
-    cs = s_tot / ws
-
-    def solve(d: np.ndarray) -> RigidTransform:
-        cd = (d_j.sum(axis=0) - ws_j @ d) / ws
-        h = moment - s_j.T @ d - ws * np.outer(cs, cd)
-        rot = _rotation_from(h)
-        return RigidTransform(rot, cd - rot @ cs)
-
-    if off0 is None:
-        d = np.zeros((n_groups, 3))
-    else:
-        # off0 is constant per joint: read each joint's value from any of its pairs
-        first = np.full(n_groups, -1)
-        first[joint] = np.arange(joint.size)
-        d = np.where((first >= 0)[:, None], off0[np.maximum(first, 0)], 0.0)
-    tf = solve(d)
-    for _ in range(inner):
-        sums = d_j - s_j @ tf.rotation.T - ws_j[:, None] * tf.translation
-        d = sums / (ws_j + shrink)[:, None]
-        d -= (ws_j @ d) / max(ws, 1e-300)  # the offsets average out: the translation is t's
-        tf = solve(d)
+    s_j = np.stack([np.bincount(joint, weights=w * src[:, k], minlength=n_groups) for k in range(3)], axis=1)
+    d_j = np.stack([np.bincount(joint, weights=w * dst[:, k], minlength=n_groups) for k in range(3)], axis=1)
+    pos = ws_j > 0
+    wj = np.where(pos, ws_j, 1.0)
+    ps = s_j / wj[:, None]  # joint means, src
+    qd = d_j / wj[:, None]  # joint means, dst
+    # within-joint cross-covariance: sum w src dst^T - sum_j W_j ps_j qd_j^T
+    within = (src * w[:, None]).T @ dst - (ps * ws_j[:, None]).T @ qd
+    lam = np.where(pos, ws_j * shrink / (ws_j + shrink), 0.0) if shrink > 0 else np.zeros(n_groups)
+    # the translation's gauge: lambda-weighted centroid of the joint means (W-weighted when free)
+    g = lam if lam.sum() > 0 else ws_j
+    cs = g @ ps / g.sum()
+    cd = g @ qd / g.sum()
+    between = ((ps - cs) * lam[:, None]).T @ (qd - cd)
+    rot = _rotation_from(within + between)
+    tf = RigidTransform(rot, cd - rot @ cs)
+    d = (qd - ps @ rot.T - tf.translation) * (ws_j / (ws_j + shrink))[:, None] if shrink > 0 else \
+        qd - ps @ rot.T - tf.translation
+    d[~pos] = 0.0
     return tf, d[joint]
 
 
@@ -210,7 +205,7 @@ def fit_rigid(src: np.ndarray, dst: np.ndarray, params: RigidParams, *, name: st
         if grp is not None:
             # prior variance of a joint's relative bias vs the noise of one effective sample
             shrink = params.noise_corr_frames * sigma ** 2 / params.bias_prior_m ** 2
-        new, off = _procrustes_offsets(src, dst, w, grp, n_groups, shrink, off, inner=3)
+        new, off = _procrustes_offsets(src, dst, w, grp, n_groups, shrink)
         dr = np.linalg.norm(new.rotation - tf.rotation) + np.linalg.norm(new.translation - tf.translation)
         tf = new
         if dr < params.tol and it > 3:
