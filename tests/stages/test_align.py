@@ -351,6 +351,46 @@ def test_cross_sensor_vote_overrules_a_weak_wrong_facing_score(monkeypatch: pyte
     assert res.summary["sensors"]["kinect2"]["mirror_relation"] == "flipped"
 
 
+def test_compose_clocks_is_the_composition_of_the_two_maps() -> None:
+    from kinlog.stages.align import compose_clocks
+
+    t0 = 10**15
+    a = ClockFit(31_400_000, 45e-6, t0 + 2_000_000, offset_std_ns=3e5, drift_std=1e-6)  # sensor -> via
+    b = ClockFit(-12_700_000, -20e-6, t0 + 7_000_000, offset_std_ns=4e5, drift_std=2e-6)  # via -> reference
+    host = t0 + 2_000_000 + np.arange(0, 600 * 10**9, 10**9 // 3, dtype=np.int64)
+    c = compose_clocks(a, b, host, "kinect4")
+    want = b.to_reference(a.to_reference(host))
+    assert np.max(np.abs(c.to_reference(host) - want)) < 2.0  # ns, over ten minutes
+    assert c.t0_ns == host[0] and c.method == "xcorr-via:kinect4"
+    assert np.isclose(c.offset_std_ns, 5e5)
+
+
+def test_a_clock_without_a_clear_peak_is_synchronised_through_another_sensor(monkeypatch: pytest.MonkeyPatch) -> None:
+    import kinlog.stages.align as align_mod
+
+    real = align_mod.estimate_clock
+    blocked = {("kinect3", "kinect1")}
+
+    def fake(ref: Skeletons, sk: Skeletons, *args: object, **kw: object) -> ClockFit:
+        if (ref.sensor, sk.sensor) in blocked or (sk.sensor, ref.sensor) in blocked:
+            raise StageError(f"{sk.sensor}: no clear clock-offset peak against {ref.sensor}")
+        return real(ref, sk, *args, **kw)
+
+    monkeypatch.setattr(align_mod, "estimate_clock", fake)
+    sk, truth = session(7, duration=24.0)
+    res = align_session(sk, AlignParams())
+    c = res.calibrations["kinect1"]
+    assert res.clocks["kinect1"].method.startswith("xcorr-via:")
+    assert abs(c.clock_offset_ns - true_offset_ns(truth, sk["kinect1"], "kinect1")) < 5e6
+    assert rot_err_deg(c.transform, rel_truth(truth, "kinect1")) < 0.5
+    off = AlignParams(timesync=params_from_dict({"timesync": {"chain": False}}).timesync)
+    with pytest.raises(StageError, match="kinect1: no clear clock-offset peak"):
+        align_session(sk, off)
+    blocked |= {(k, "kinect1") for k in sk}
+    with pytest.raises(StageError, match="kinect1: no clear.*tried through the other sensors too: kinect"):
+        align_session(sk, AlignParams())
+
+
 def test_align_with_a_given_calibration_matches() -> None:
     sk, truth = session(5, duration=30.0)
     res = align_session(sk, AlignParams())

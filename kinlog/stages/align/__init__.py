@@ -5,7 +5,8 @@
 1. facing, absolute: each sensor's mirror score (label-based vs label-free forward,
    :mod:`.facing`); provisionally relabel the sensors that look mirrored;
 2. time: each sensor's clock offset and drift vs the reference from pose-invariant
-   inter-joint distances (:mod:`.timesync`);
+   inter-joint distances (:mod:`.timesync`); a sensor without a clear peak against the
+   reference is synchronised through another sensor and the two clocks composed;
 3. resample every sensor onto the reference timeline (:mod:`.resample`);
 4. facing, relative: fit each sensor to the reference with and without mirrored labels; the
    pairwise relations plus a vote of the absolute scores decide which sensors, the reference
@@ -47,7 +48,7 @@ _CHUNK = 8192  # frames per chunk of the consensus temporaries
 
 __all__ = [
     "AlignParams", "AlignResult", "ClockFit", "FacingParams", "ResampleParams", "RigidParams",
-    "TimeSyncParams", "align_session", "params_from_dict",
+    "TimeSyncParams", "align_session", "compose_clocks", "params_from_dict",
 ]
 
 
@@ -253,12 +254,20 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
 
     # 2. clocks
     clocks: dict[str, ClockFit] = {ref: identity_clock(native[ref])}
+    failed: dict[str, StageError] = {}
     for s in sensors[1:]:
         cal = (calibrations or {}).get(s)
         if use_calibration_clocks and cal is not None:
             clocks[s] = _given_clock(cal, native[s])
             continue
-        clocks[s] = estimate_clock(native[ref], native[s], params.timesync, max_gap_s=params.resample.max_gap_s)
+        try:
+            clocks[s] = estimate_clock(native[ref], native[s], params.timesync, max_gap_s=params.resample.max_gap_s)
+        except StageError as err:
+            if not params.timesync.chain:
+                raise
+            failed[s] = err
+    if failed:
+        _chain_clocks(native, clocks, failed, params)
     ref_t = native[ref].t_ns
     gap = params.resample.max_gap_s
 
@@ -389,6 +398,61 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
     return AlignResult(aligned=aligned, calibrations=calibs, reference=ref, summary=summary, clocks=clocks,
                        residual_rms_m=resid, leg_swaps=leg_swaps, mirror_scores=scores,
                        native_t_ns={s: clean[s].t_ns for s in sensors})
+
+
+def _chain_clocks(native: dict[str, Skeletons], clocks: dict[str, ClockFit], failed: dict[str, StageError],
+                  params: AlignParams) -> None:
+    """Synchronise the sensors in ``failed`` through already synchronised ones (in place).
+
+    Repeats while it makes progress (a sensor synchronised this way can serve the next);
+    each sensor takes the intermediate with the clearest peak. Raises the first sensor's
+    original error, naming what was tried, when one cannot be synchronised at all.
+    """
+    tried: dict[str, list[str]] = {s: [] for s in failed}
+    progress = True
+    while failed and progress:
+        progress = False
+        for s in list(failed):
+            best: ClockFit | None = None
+            for k in [k for k in clocks if k != params.reference and k not in tried[s]]:
+                tried[s].append(k)
+                try:
+                    via = estimate_clock(native[k], native[s], params.timesync, max_gap_s=params.resample.max_gap_s)
+                except StageError as err:
+                    log.info("%s: clock against %s failed too (%s)", s, k, err)
+                    continue
+                c = compose_clocks(via, clocks[k], native[s].t_ns, k)
+                if best is None or c.peak_margin > best.peak_margin:
+                    best = c
+            if best is not None:
+                log.warning("%s: no clear clock peak against the reference; synchronised %s", s, best.method)
+                clocks[s] = best
+                del failed[s]
+                progress = True
+    if failed:
+        s, err = next(iter(failed.items()))
+        others = ", ".join(tried[s]) or "none synchronised"
+        raise StageError(f"{err} (tried through the other sensors too: {others})") from err
+
+
+def compose_clocks(a: ClockFit, b: ClockFit, host_t_ns: np.ndarray, via: str) -> ClockFit:
+    """The clock of a sensor relative to the reference from its clock ``a`` relative to sensor
+    ``via`` and ``via``'s clock ``b`` relative to the reference (both maps are affine, so is
+    their composition). host_t_ns: the sensor's host timestamps (int64 ns); t0 = the first.
+    """
+    t0 = int(host_t_ns[0])
+    t1 = int(host_t_ns[-1]) if host_t_ns[-1] > host_t_ns[0] else t0 + 1_000_000_000
+    f = b.to_reference(np.rint(a.to_reference(np.array([t0, t1], dtype=np.int64))).astype(np.int64))
+    slope = (f[1] - f[0]) / (t1 - t0)
+    # the windowed offsets (for plots): each window's offset to ``via`` plus via's offset then
+    h_via = a.window_t_ns - a.window_offset_ns
+    win = a.window_offset_ns + np.rint(b.offset_ns + b.drift * (h_via - b.t0_ns)).astype(np.int64)
+    return ClockFit(int(round(t0 - f[0])), float(1.0 - slope), t0,
+                    offset_std_ns=float(np.hypot(a.offset_std_ns, b.offset_std_ns)),
+                    drift_std=float(np.hypot(a.drift_std, b.drift_std)),
+                    peak_corr=float(min(a.peak_corr, b.peak_corr)), peak_margin=float(min(a.peak_margin, b.peak_margin)),
+                    lateral_swapped=a.lateral_swapped != b.lateral_swapped, method=f"{a.method}-via:{via}",
+                    window_t_ns=a.window_t_ns, window_offset_ns=win)
 
 
 def _given_clock(cal: Calibration, sk: Skeletons) -> ClockFit:

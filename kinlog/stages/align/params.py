@@ -51,6 +51,11 @@ class TimeSyncParams:
             no timing information.
         tracked_only: build the signals from joints the sensor reported TRACKED only; an
             inferred (occluded) joint follows the truth with a lag, which would bias the offset.
+        chain: a sensor whose clock has no clear peak against the reference (a gait alias as
+            high as the peak: short sessions, a view that sees the legs badly) is synchronised
+            against every other sensor already synchronised to the reference instead, and the
+            two clock maps are composed; the clearest peak (largest margin) wins. Off: such
+            a sensor is an error.
     """
 
     enabled: bool = True
@@ -68,6 +73,7 @@ class TimeSyncParams:
     global_span_s: float = 120.0
     min_signal_std_m: float = 0.01
     tracked_only: bool = True
+    chain: bool = True
 
     def __post_init__(self) -> None:
         _check(math.isfinite(self.search_center_s), "timesync.search_center_s", self.search_center_s, "must be finite")
