@@ -128,9 +128,12 @@ def score(sim, results, *, count_unusable: bool = False) -> tuple[float, float, 
     return h.precision, h.recall, st.precision, st.recall
 
 
-def recall_by_kind(sim, results) -> dict[str, tuple[int, int]]:
+def recall_by_kind(sim, results, displaced=None) -> dict[str, tuple[int, int]]:
     """(hits, total) of the gross outliers by what made them (spike, snap, drift, plain noise),
-    on the joints kept usable, raw label order."""
+    on the joints kept usable, raw label order; with ``displaced`` (sensor -> bool (n, J), the
+    joint-frames whose injected displacement ALONE is > 10 cm: the GROSS label of the same
+    session simulated without noise and bias), also "drift>10cm", the drift joint-frames among
+    them, and "drift:<class>", the drift joint-frames by joint class (Thumb, HandTip, ...)."""
     from kinlog.metrics.truth import outlier_mask, reasons_in_raw_labels
     from kinlog.types import Fault
 
@@ -147,6 +150,15 @@ def recall_by_kind(sim, results) -> dict[str, tuple[int, int]]:
             other &= ~m
             out[k][0] += int((m & called).sum())
             out[k][1] += int(m.sum())
+            if k == "drift" and displaced is not None:
+                big = m & displaced[s]
+                v = out.setdefault("drift>10cm", [0, 0])
+                v[0] += int((big & called).sum())
+                v[1] += int(big.sum())
+                for j, name in enumerate(JS.joints):
+                    v = out.setdefault("drift:" + name.replace("Left", "").replace("Right", ""), [0, 0])
+                    v[0] += int((m[:, j] & called[:, j]).sum())
+                    v[1] += int(m[:, j].sum())
         out["noise"][0] += int((other & called).sum())
         out["noise"][1] += int(other.sum())
     return {k: (v[0], v[1]) for k, v in out.items()}
@@ -200,11 +212,20 @@ def accuracy(seeds: list[int], duration: float) -> list[dict]:
         kinds: dict[str, dict[str, list[int]]] = {c: {} for c in configs}
         for seed in seeds:
             sim = simulate(SimConfig(duration_s=duration, seed=seed, faults=FaultConfig.from_names(spec)))
+            displaced = None
+            if mix == "all":
+                # the same session without noise and bias: its GROSS label is "the injected
+                # displacement alone is > 10 cm" (every random stream is drawn either way)
+                from kinlog.adapters.simulate.labels import gross_outlier_mask
+
+                bare = simulate(SimConfig(duration_s=duration, seed=seed,
+                                          faults=FaultConfig.from_names("all,-noise,-bias")))
+                displaced = {s: gross_outlier_mask(bare, s) for s in sim.raws}
             for c, p in configs.items():
                 res = clean_session(sim.raws, p)
                 acc[c].append((*score(sim, res), *score(sim, res, count_unusable=True)[:2], *spike_and_swap(sim, res)))
                 if mix == "all":
-                    for k, (h, t) in recall_by_kind(sim, res).items():
+                    for k, (h, t) in recall_by_kind(sim, res, displaced).items():
                         v = kinds[c].setdefault(k, [0, 0])
                         v[0] += h
                         v[1] += t
@@ -219,7 +240,12 @@ def accuracy(seeds: list[int], duration: float) -> list[dict]:
         if mix == "all":
             for c in configs:
                 print(f"  recall by cause ({c}, pooled over seeds): " + ", ".join(
-                    f"{k} {h / t:.3f} (n={t})" if t else f"{k} - (n=0)" for k, (h, t) in kinds[c].items()))
+                    f"{k} {h / t:.3f} (n={t})" if t else f"{k} - (n=0)" for k, (h, t) in kinds[c].items()
+                    if not k.startswith("drift:")))
+                print(f"  drift recall by joint class ({c}): " + ", ".join(
+                    f"{k[6:]} {h / t:.2f} (n={t})" for k, (h, t) in kinds[c].items() if k.startswith("drift:") and t))
+                rows.append({"bench": "clean", "case": f"recall by cause, all, {c}",
+                             **{k: h / t for k, (h, t) in kinds[c].items() if t}})
     return rows
 
 

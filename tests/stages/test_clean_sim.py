@@ -2,8 +2,8 @@
 
 The bars below are the figures measured when this was written (docs/clean.md), minus a margin:
 they guard against regressions. The issue's target (precision and recall >= 0.9) is reached
-for precision on 30 s sessions (0.91 mean; 0.88-0.92 on these 20 s ones, usable joints) but
-not for recall of injected gross outliers (0.80; 0.75-0.86 here): see docs/clean.md for why.
+for precision on 30 s sessions (0.92 mean; 0.89-0.91 on these 20 s ones, usable joints) but
+not for recall of injected gross outliers (0.86; 0.83-0.85 here): see docs/clean.md for why.
 """
 
 from __future__ import annotations
@@ -60,11 +60,11 @@ def headline(sim: object, results: dict) -> tuple[float, float, float, float]:
     return h.precision, h.recall, st.precision, st.recall
 
 
-# measured (20 s, seeds 40-43): all 0.88-0.92 / 0.76-0.86, occlusion 0.88-0.91 / 0.75-0.85,
-# spikes 0.76-0.86 / 0.95-0.99; the paper's configuration 0.47-0.76 / 0.03-0.08
+# measured (20 s): all 0.900 / 0.853 (seed 40), 0.905 / 0.832 (41), occlusion 0.899 / 0.849 (42),
+# spikes 0.799 / 0.993 (43); the paper's configuration 0.58-0.76 / 0.04-0.92
 @pytest.mark.parametrize("seed,mix,p_min,r_min", [
-    (40, "all", 0.85, 0.72), (41, "all", 0.85, 0.72), (42, "noise,bias,occlusion", 0.85, 0.72),
-    (43, "noise,bias,spikes", 0.70, 0.92),
+    (40, "all", 0.87, 0.78), (41, "all", 0.87, 0.78), (42, "noise,bias,occlusion", 0.87, 0.78),
+    (43, "noise,bias,spikes", 0.72, 0.94),
 ])
 def test_headline_precision_recall_on_simulated_faults(seed: int, mix: str, p_min: float, r_min: float) -> None:
     cfg = sim_mod.SimConfig(duration_s=20.0, seed=seed, faults=sim_mod.FaultConfig.from_names(mix))
@@ -92,6 +92,21 @@ def test_phase_detector_adds_drift_recall_and_confirmation_adds_precision() -> N
     assert p_on > p_off + 0.05  # the confirmation step (measured +0.08..0.10)
     assert r_nc > r_off  # the PHASE rejections of inferred drift
     assert r_on >= r_off - 0.02
+
+
+def test_mirrored_twin_templates_add_drift_recall() -> None:
+    """The TRACKED-only templates with mirrored twins against the first version's template of
+    every sample (measured, seed 44, 20 s, occlusion: 0.885 / 0.847 against 0.900 / 0.796)."""
+    import dataclasses
+
+    cfg = sim_mod.SimConfig(duration_s=20.0, seed=44, faults=sim_mod.FaultConfig.from_names("noise,bias,occlusion"))
+    sim = sim_mod.simulate(cfg)
+    d = CleanParams()
+    p_new, r_new, _, _ = headline(sim, clean_session(sim.raws, d))
+    first = dataclasses.replace(d, phase=dataclasses.replace(d.phase, mirror=False, toward_cos=-1.0))
+    p_old, r_old, _, _ = headline(sim, clean_session(sim.raws, first))
+    assert r_new > r_old + 0.03
+    assert p_new > p_old - 0.03
 
 
 MIXES = {"all": "all", "no-occlusion": "all,-occlusion", "spikes+swaps": "noise,spikes,leg_swap,mirror"}

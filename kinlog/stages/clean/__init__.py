@@ -9,7 +9,9 @@ Order of the steps for one sensor (each beyond-the-paper step switchable, see ``
 5. velocity spikes -> VELOCITY; body structure -> STRUCTURE; bone-length consistency ->
    BONE_LENGTH (structure after velocity so a single-frame pelvis spike does not condemn the legs);
 6. gait-phase template (``phase.py``): an INFERRED sample off its joint's usual path relative
-   to the pelvis at that gait phase -> PHASE; the residual of every sample is kept;
+   to the pelvis at that gait phase (built from TRACKED samples; where the joint is hidden in
+   most strides, its mirrored left/right twin half a stride later) -> PHASE; the residual of
+   every sample is kept;
 7. K-means per (sensor, joint) over the samples still accepted, batched over all series of
    the session, and the paper's two rules -> SMALL_CLUSTER, SIGMA3;
 8. confirmation: a SMALL_CLUSTER, SIGMA3, VELOCITY, BONE_LENGTH or STRUCTURE call whose phase
@@ -33,6 +35,7 @@ from kinlog.joints import JointSet
 from kinlog.stages.clean.extras import (
     apply_leg_swap,
     bone_rejects,
+    finite3,
     leg_swap_frames,
     temporal_reference,
     lateral_rejects,
@@ -112,6 +115,7 @@ class _Prep:
     warnings: list[str]
     leg_swap_frames: int = 0
     phase_resid: np.ndarray | None = None
+    phase_info: dict[str, int] = field(default_factory=dict)
 
 
 def _reject(reason: np.ndarray, mask: np.ndarray, code: Reason) -> None:
@@ -129,7 +133,7 @@ def _prepare(raw: RawBodies, params: CleanParams) -> _Prep:
         warn.append(subj.info.get("why", "no subject"))
     pos, state = subject_arrays(raw, subj)
     raw_pos = pos.copy()
-    reported = np.isfinite(pos).all(axis=2)
+    reported = finite3(pos)
     pos[~reported] = np.nan
     reason = np.where(reported, Reason.OK, Reason.MISSING).astype(np.uint8)
     correction = np.zeros(raw.n_frames, dtype=np.uint8)
@@ -174,10 +178,12 @@ def _prepare(raw: RawBodies, params: CleanParams) -> _Prep:
         rej, _med = bone_rejects(pos, reason == Reason.OK, js, params.bone)
         _reject(reason, rej, Reason.BONE_LENGTH)
     phase_resid = None
+    phase_info: dict[str, int] = {}
     if params.phase.enabled and raw.n_frames:
-        rej, phase_resid = phase_rejects(pos, reason == Reason.OK, state, t, js, params.phase)
+        rej, phase_resid = phase_rejects(pos, reason == Reason.OK, state, t, js, params.phase, phase_info)
         _reject(reason, rej, Reason.PHASE)
-    return _Prep(raw, subj, raw_pos, pos, state, reason, reported, correction, warn, n_swap, phase_resid)
+    return _Prep(raw, subj, raw_pos, pos, state, reason, reported, correction, warn, n_swap, phase_resid,
+                 phase_info)
 
 
 # calls of the noisier checks that the phase residual may overturn (PhaseParams.confirm_m)
@@ -293,6 +299,9 @@ def _finish(p: _Prep, clusters: ClusterInfo | None, params: CleanParams) -> Clea
         "subject": p.subject.info,
         "leg_swap_frames": p.leg_swap_frames,
         "phase_reinstated": n_confirmed,
+        # samples judged against a mirrored twin's template, and the PHASE calls among them
+        "phase_mirror_samples": int(p.phase_info.get("mirror_samples", 0)),
+        "phase_mirror_calls": int(p.phase_info.get("mirror_calls", 0)),
         "unusable": [js.joints[j] for j in np.flatnonzero(unusable)],
         "joints": counts_before,
         "k": {js.joints[j]: int(clusters.k[j]) for j in range(len(js))} if clusters is not None else {},

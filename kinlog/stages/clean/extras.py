@@ -14,6 +14,18 @@ from kinlog.stages.clean.region import lateral_axis
 from kinlog.types import TrackingState
 
 
+def finite3(a: np.ndarray) -> np.ndarray:
+    """bool (...,): all three coordinates finite (the same as ``np.isfinite(a).all(axis=-1)``
+    for a last axis of 3, without the slow reduction over a length-3 axis)."""
+    return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1]) & np.isfinite(a[..., 2])
+
+
+def norm3(a: np.ndarray) -> np.ndarray:
+    """Euclidean norm over a last axis of 3, float64 (...,): the same value as
+    ``np.linalg.norm(a, axis=-1)`` (same summation order), without the reduction."""
+    return np.sqrt(a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1] + a[..., 2] * a[..., 2])
+
+
 def temporal_reference(pos: np.ndarray, ok: np.ndarray, t_ns: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
     """Residual of each sample from the median of its accepted neighbours, and the time gap.
 
@@ -47,7 +59,7 @@ def temporal_reference(pos: np.ndarray, ok: np.ndarray, t_ns: np.ndarray, window
         ref = _nan_median_few(nbrs)
     else:  # neighbours on the last axis, contiguous, so the sort that takes the median is fast
         ref = nan_median_last(np.stack(nbrs, axis=-1))
-    resid = np.linalg.norm(pos - ref, axis=2)
+    resid = norm3(pos - ref)
     return resid, gaps
 
 
@@ -58,7 +70,7 @@ def _temporal_reference_small(pos: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
     the median of <= 4 values as (sum - max - min) / (c - 2) (the mean for c <= 2)."""
     n, j, _ = pos.shape
     w = window
-    fin = ok & np.isfinite(pos).all(axis=2)
+    fin = ok & finite3(pos)
     fin3 = fin[:, :, None]
     z = np.zeros((n + 2 * w, j, 3))
     np.copyto(z[w:w + n], pos, where=fin3)
@@ -97,6 +109,8 @@ def _temporal_reference_small(pos: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
 def nan_median_last(a: np.ndarray) -> np.ndarray:
     """Median along the last axis ignoring NaN (NaN where all are NaN); for a short last axis
     much faster than ``np.nanmedian``."""
+    if a.shape[-1] == 0:
+        return np.full(a.shape[:-1], np.nan)
     if a.shape[-1] <= 4:
         return _nan_median_small(a)
     srt = np.sort(a, axis=-1)  # NaN sort last
@@ -175,13 +189,9 @@ def bone_rejects(pos: np.ndarray, ok: np.ndarray, js: JointSet, params: BonePara
     bi = js.bone_index
     a, b = bi[:, 0], bi[:, 1]
     both = ok[:, a] & ok[:, b]
-    length = np.linalg.norm(pos[:, a] - pos[:, b], axis=2)
+    length = norm3(pos[:, a] - pos[:, b])
     length = np.where(both, length, np.nan)
-    med = np.full(len(bi), np.nan)
-    for k in range(len(bi)):
-        col = length[both[:, k], k]
-        if col.size:
-            med[k] = np.median(col)
+    med = nan_median_last(length.T.copy())  # per bone, over the frames with both ends accepted
     tol = np.maximum(params.rel_tol * med, params.abs_tol_m)
     with np.errstate(invalid="ignore"):
         badb = both & (np.abs(length - med) > tol)  # (n, nb)
@@ -227,35 +237,27 @@ def twin_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, js: JointSe
     """
     n, j, _ = pos.shape
     bad = np.zeros((n, j), dtype=bool)
-    mir = js.mirror
+    mir = np.asarray(js.mirror)
     inferred = state == TrackingState.INFERRED
     rate = np.where(ok, inferred, False).sum(axis=0) / np.maximum(ok.sum(axis=0), 1)
-    for a in range(j):
-        b = int(mir[a])
-        if b <= a:
-            continue
-        both = ok[:, a] & ok[:, b]
-        if both.sum() < 3:
-            continue
-        d = np.linalg.norm(pos[:, a] - pos[:, b], axis=1)
-        if not np.median(d[both]) > 3 * max_dist_m:
-            continue
-        hit = both & (d < max_dist_m)
-        if not hit.any():
-            continue
-        ia, ib = inferred[:, a], inferred[:, b]
-        blame_a = hit & ia & ~ib
-        blame_b = hit & ib & ~ia
-        same = hit & (ia == ib)
-        if rate[a] > rate[b]:
-            blame_a |= same
-        elif rate[b] > rate[a]:
-            blame_b |= same
-        else:
-            blame_a |= same
-            blame_b |= same
-        bad[:, a] |= blame_a
-        bad[:, b] |= blame_b
+    pa = np.array([a for a in range(j) if int(mir[a]) > a], dtype=np.intp)
+    if pa.size == 0 or n == 0:
+        return bad
+    pb = mir[pa]
+    both = ok[:, pa] & ok[:, pb]
+    dv = pos[:, pa] - pos[:, pb]
+    d = np.sqrt(dv[..., 0] ** 2 + dv[..., 1] ** 2 + dv[..., 2] ** 2)  # (n, pairs)
+    med = nan_median_last(np.where(both, d, np.nan).T.copy())
+    live = (both.sum(axis=0) >= 3) & (med > 3 * max_dist_m)
+    with np.errstate(invalid="ignore"):
+        hit = both & (d < max_dist_m) & live[None]
+    ia, ib = inferred[:, pa], inferred[:, pb]
+    same = hit & (ia == ib)
+    ra, rb = rate[pa][None], rate[pb][None]
+    blame_a = (hit & ia & ~ib) | (same & (ra >= rb))
+    blame_b = (hit & ib & ~ia) | (same & (rb >= ra))
+    bad[:, pa] |= blame_a
+    bad[:, pb] |= blame_b
     return bad
 
 
@@ -283,20 +285,13 @@ def lateral_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, js: Join
     pel = pos[:, _pelvis_index(js)]
     off = ((pos - pel[:, None]) * lat[:, None]).sum(axis=2)  # (n, J); NaN where missing
     tracked = ok & (state == TrackingState.TRACKED) & np.isfinite(off)
-    mir = js.mirror
-    for a in range(j):
-        b = int(mir[a])
-        if b == a:
-            continue
-        src = tracked[:, b]
-        if src.sum() >= 10:
-            expect = -float(np.median(off[src, b]))
-        elif tracked[:, a].sum() >= 10:
-            expect = float(np.median(off[tracked[:, a], a]))
-        else:
-            continue
-        with np.errstate(invalid="ignore"):
-            bad[:, a] = ok[:, a] & (state[:, a] != TrackingState.TRACKED) & (np.abs(off[:, a] - expect) > tol_m)
+    mir = np.asarray(js.mirror)
+    n_tr = tracked.sum(axis=0)
+    med = nan_median_last(np.where(tracked, off, np.nan).T.copy())  # per joint, TRACKED offsets
+    expect = np.where(n_tr[mir] >= 10, -med[mir], np.where(n_tr >= 10, med, np.nan))
+    judged = (mir != np.arange(j)) & np.isfinite(expect)
+    with np.errstate(invalid="ignore"):
+        bad = ok & (state != TrackingState.TRACKED) & (np.abs(off - expect[None]) > tol_m) & judged[None]
     return bad
 
 

@@ -57,15 +57,28 @@ def kmeanspp_init(x: np.ndarray, mask: np.ndarray, k: int, rng: np.random.Genera
     if n == 0:
         return centres
     # first centre: uniform over the valid points
+    planes = [np.ascontiguousarray(x[:, :, d]) for d in range(3)]
+
+    def sq(c: np.ndarray) -> np.ndarray:
+        # ((x0 - c0)^2 + (x1 - c1)^2) + (x2 - c2)^2: the order of numpy's sum over the last axis
+        # of x - c, on contiguous planes (a reduction over a length-3 axis is slow)
+        out = planes[0] - c[:, 0:1]
+        out *= out
+        for d in (1, 2):
+            t = planes[d] - c[:, d:d + 1]
+            t *= t
+            out += t
+        return out
+
     idx = _sample(w, rng)
     centres[:, 0] = x[rows, idx]
-    d2 = ((x - centres[:, :1]) ** 2).sum(axis=2) * w
+    d2 = sq(centres[:, 0]) * w
     for j in range(1, k):
         # all points coincide with chosen centres -> fall back to uniform over valid points
         p = np.where(d2.sum(axis=1, keepdims=True) > 0, d2, w)
         idx = _sample(p, rng)
         centres[:, j] = x[rows, idx]
-        d2 = np.minimum(d2, ((x - centres[:, j : j + 1]) ** 2).sum(axis=2) * w)
+        d2 = np.minimum(d2, sq(centres[:, j]) * w)
     none = ~mask.any(axis=1)
     centres[none] = np.nan
     return centres
@@ -76,8 +89,17 @@ def _sample(p: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     cs = np.cumsum(p, axis=1)
     total = cs[:, -1]
     u = rng.random(p.shape[0]) * total
-    idx = (cs > u[:, None]).argmax(axis=1)
+    # the first index whose cumulative sum exceeds u (a binary search per row instead of an
+    # (S, N) comparison and argmax)
+    idx = np.fromiter((np.searchsorted(cs[i], u[i], side="right") for i in range(cs.shape[0])), dtype=np.intp,
+                      count=cs.shape[0])
+    idx = np.minimum(idx, p.shape[1] - 1)
     return np.where(total > 0, idx, 0)
+
+
+def _label_dtype(k: int) -> type:
+    """Labels as int8 for K <= 127 (less memory traffic in the Lloyd loop), else int64."""
+    return np.int8 if k <= 127 else np.int64
 
 
 def _assign(xc: tuple[np.ndarray, np.ndarray, np.ndarray], c: np.ndarray, block: int = 32) -> np.ndarray:
@@ -85,7 +107,7 @@ def _assign(xc: tuple[np.ndarray, np.ndarray, np.ndarray], c: np.ndarray, block:
     s = xc[0].shape[0]
     if s <= block:
         return _assign_block(xc, c)
-    out = np.empty(xc[0].shape, dtype=np.int64)
+    out = np.empty(xc[0].shape, dtype=_label_dtype(c.shape[1]))
     for i in range(0, s, block):
         sl = slice(i, i + block)
         out[sl] = _assign_block((xc[0][sl], xc[1][sl], xc[2][sl]), c[sl])
@@ -103,39 +125,41 @@ def _assign_block(xc: tuple[np.ndarray, np.ndarray, np.ndarray], c: np.ndarray) 
     dt = x0.dtype
     cm2 = (-2.0 * c).astype(dt)
     cc = (c * c).sum(axis=2).astype(dt)
-    best = None
-    lab = np.zeros(x0.shape, dtype=np.int64)
+    lab = np.zeros(x0.shape, dtype=_label_dtype(c.shape[1]))
+    best = np.empty(x0.shape, dtype=dt)
     d = np.empty(x0.shape, dtype=dt)
     tmp = np.empty(x0.shape, dtype=dt)
+    closer = np.empty(x0.shape, dtype=bool)
     for j in range(c.shape[1]):
-        np.multiply(x0, cm2[:, j, 0:1], out=d)
+        out = best if j == 0 else d
+        np.multiply(x0, cm2[:, j, 0:1], out=out)
         np.multiply(x1, cm2[:, j, 1:2], out=tmp)
-        d += tmp
+        out += tmp
         np.multiply(x2, cm2[:, j, 2:3], out=tmp)
-        d += tmp
-        d += cc[:, j : j + 1]
-        if best is None:
-            best = d.copy()
-        else:
-            closer = d < best
-            lab[closer] = j
+        out += tmp
+        out += cc[:, j : j + 1]
+        if j:
+            np.less(d, best, out=closer)
+            np.copyto(lab, j, where=closer)  # faster than boolean-index assignment
             np.minimum(best, d, out=best)
     return lab
 
 
-def _update(xc: tuple[np.ndarray, np.ndarray, np.ndarray], mask: np.ndarray, lab: np.ndarray, c: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Cluster means (empty clusters keep their centre) and counts."""
+def _update(xw: np.ndarray, lab: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cluster means (empty clusters keep their centre) and counts.
+
+    ``xw`` float64 (S, N, 4): the coordinates with masked points set to 0 and, last, the mask
+    as 0/1, so masked points (whatever their label) add nothing. The sums and counts of all
+    clusters come from one batched product of the one-hot labels (S, K, N) with ``xw``.
+    """
     s, k = c.shape[0], c.shape[1]
-    flat = (np.where(mask, lab, 0) + (np.arange(s) * k)[:, None]).ravel()
-    w = mask.ravel().astype(np.float64)
-    counts = np.bincount(flat, weights=w, minlength=s * k).reshape(s, k)
-    new = c.copy()
-    filled = counts > 0
-    for d in range(3):
-        sums = np.bincount(flat, weights=(xc[d] * mask).ravel(), minlength=s * k).reshape(s, k)
-        new[:, :, d] = np.where(filled, sums / np.maximum(counts, 1), c[:, :, d])
-    return new, counts.astype(np.int64)
+    onehot = np.empty((s, k, lab.shape[1]))
+    for j in range(k):
+        np.equal(lab, j, out=onehot[:, j, :], casting="unsafe")
+    r = np.matmul(onehot, xw)  # (S, K, 4): sums of x, y, z and the count
+    counts = r[:, :, 3]
+    new = np.where((counts > 0)[:, :, None], r[:, :, :3] / np.maximum(counts, 1)[:, :, None], c)
+    return new, np.rint(counts).astype(np.int64)
 
 
 def lloyd(x: np.ndarray, mask: np.ndarray, centres: np.ndarray, max_iter: int = 100, tol: float = 0.0,
@@ -187,27 +211,38 @@ def _lloyd_phase(pl_assign: tuple[np.ndarray, ...], pl_update: tuple[np.ndarray,
     pa = tuple(p[active] for p in pl_assign)
     pu = tuple(p[active] for p in pl_update)
     mk = mask[active]
+    xw = np.stack([*pu, mk.astype(np.float64)], axis=2)
     c = c_all[active]
     lab = _assign(pa, c)
+    fin = np.zeros(active.size, dtype=bool)  # converged and recorded, not yet dropped
     it = 0
     for it in range(1, max_iter + 1):
-        c_new, _cnt = _update(pu, mk, lab, c)
+        c_new, _cnt = _update(xw, lab, c)
         shift = ((c_new - c) ** 2).sum(axis=(1, 2))
         c = c_new
         lab_new = _assign(pa, c)
         same = ((lab_new == lab) | ~mk).all(axis=1)
         lab = lab_new
-        done = same | (shift <= tol * tol)
+        done = (same | (shift <= tol * tol)) & ~fin
         if done.any():
             labels[active[done]] = lab[done]
             c_all[active[done]] = c[done]
-            keep = ~done
-            active = active[keep]
-            if not active.size:
+            fin |= done
+            if fin.all():
+                active = active[:0]
                 break
-            pa = tuple(p[keep] for p in pa)
-            pu = tuple(p[keep] for p in pu)
-            mk, c, lab = mk[keep], c[keep], lab[keep]
+            # drop converged series from the batch only once they are a quarter of it: the
+            # copies cost as much as an iteration (iterating a converged series changes
+            # nothing that was recorded)
+            if fin.sum() >= 0.25 * fin.size:
+                keep = ~fin
+                active = active[keep]
+                pa = tuple(p[keep] for p in pa)
+                mk, xw, c, lab = mk[keep], xw[keep], c[keep], lab[keep]
+                fin = fin[keep]
+    if active.size:  # max_iter reached: labels of the last centres of the unconverged series
+        keep = ~fin
+        active, lab, c = active[keep], lab[keep], c[keep]
     if active.size:  # max_iter reached: labels of the last centres
         labels[active] = lab
         c_all[active] = c

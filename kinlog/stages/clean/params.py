@@ -290,6 +290,21 @@ class PhaseParams:
     the whole phase step off, so its Algorithm 1 stays as published.)
     ``iterations``: template passes (each rebuilt without the previous pass's rejects).
     ``min_cycles``: fewer complete gait cycles than this and nothing is judged or confirmed.
+
+    Mirrored-twin templates (``mirror``, ``phase.mirror_template``): the template is built from
+    TRACKED samples only (self-occlusion recurs at the same phases every stride, so a template
+    of every sample learns the drift); a phase bin where fewer than ``coverage`` of the frames
+    have a TRACKED sample of the joint takes the joint's twin half a stride later, mirrored by
+    the body's sagittal reflection fitted in the sensor frame. The mirror of a joint is used
+    when it agrees with the joint's own template within ``mirror_max_gap_m`` (median) over at
+    least ``mirror_min_pairs`` frames where both are known; a joint with fewer such frames (hidden
+    wherever its twin is seen) only where the twin is seen in ``mirror_solo_coverage`` of the
+    strides. An INFERRED sample judged against a mirrored twin is rejected beyond
+    ``mirror_floor_m`` (a TRACKED one there is never judged, even with ``tracked``). ``toward_cos``: an INFERRED sample is rejected only if its residual
+    points towards the sensor (horizontal cosine >= this; -1 = any direction, the default):
+    occlusion drift pulls a hidden joint towards the visible surface, but on simulated
+    sessions the rule trades recall for precision at the same rate as ``mirror_floor_m`` does
+    (docs/clean.md), so it is off. ``mirror = false`` is the detector of the first version.
     """
 
     enabled: bool = True
@@ -299,9 +314,16 @@ class PhaseParams:
     k_mad: float = 4.0
     inferred_floor_m: float = 0.10
     inferred_k_mad: float = 2.0
-    confirm_m: float = 0.09
+    confirm_m: float = 0.10
     iterations: int = 1
     min_cycles: int = 4
+    mirror: bool = True
+    coverage: float = 0.5
+    mirror_floor_m: float = 0.115
+    mirror_min_pairs: int = 30
+    mirror_max_gap_m: float = 0.08
+    mirror_solo_coverage: float = 0.9
+    toward_cos: float = -1.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.bins, int) and 4 <= self.bins <= 200):
@@ -315,6 +337,17 @@ class PhaseParams:
             raise _bad("phase.iterations", self.iterations, "must be an integer >= 1")
         if not (isinstance(self.min_cycles, int) and self.min_cycles >= 1):
             raise _bad("phase.min_cycles", self.min_cycles, "must be an integer >= 1")
+        if not 0 < self.coverage <= 1:
+            raise _bad("phase.coverage", self.coverage, "must be in (0, 1]")
+        for name in ("mirror_floor_m", "mirror_max_gap_m"):
+            if not getattr(self, name) > 0:
+                raise _bad(f"phase.{name}", getattr(self, name), "must be > 0")
+        if not (isinstance(self.mirror_min_pairs, int) and self.mirror_min_pairs >= 0):
+            raise _bad("phase.mirror_min_pairs", self.mirror_min_pairs, "must be an integer >= 0")
+        if not 0 < self.mirror_solo_coverage:
+            raise _bad("phase.mirror_solo_coverage", self.mirror_solo_coverage, "must be > 0 (> 1 = never)")
+        if not -1 <= self.toward_cos <= 1:
+            raise _bad("phase.toward_cos", self.toward_cos, "must be in [-1, 1] (-1 = any direction)")
 
 
 @dataclass(frozen=True)

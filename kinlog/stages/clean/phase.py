@@ -16,12 +16,20 @@ Per sensor:
 4. template per (joint, phase bin, axis) = median over the cycles of the accepted samples,
    placed at the median phase of the bin's frames; the template at a sample's exact phase is
    interpolated linearly (circularly) between those nodes, so a fast foot is not judged
-   against a bin-wide smear;
+   against a bin-wide smear. With ``mirror`` (default) the template of a bin is the median of
+   the TRACKED accepted samples where at least ``coverage`` of the bin's frames have one;
+   elsewhere (the joint is hidden at that phase in most strides: self-occlusion recurs at the
+   same phase every stride, so a median of every sample learns the drift) the joint's
+   left/right twin half a stride later, mirrored by the body's sagittal reflection fitted in
+   the sensor frame (``mirror_template``); where neither is available, the median of every
+   accepted sample (the first version's template);
 5. residual = distance to the template; per joint a robust scale ``s = 1.4826 MAD`` around the
    median residual; a sample the Kinect reported INFERRED (evidence the joint was hidden) is
-   rejected when its residual exceeds ``max(inferred_floor_m, median + inferred_k_mad * s)``;
+   rejected when its residual exceeds ``max(inferred_floor_m, median + inferred_k_mad * s)``
+   (against a mirrored twin: beyond ``mirror_floor_m``) and, with ``toward_cos`` > -1, points
+   towards the sensor (occlusion drift pulls a hidden joint towards the visible surface);
    a TRACKED one (only with ``tracked = true``) beyond ``max(floor_m, median + k_mad * s)``;
-6. once more with the templates rebuilt from the samples not rejected.
+6. once more with the templates rebuilt from the samples not rejected (``iterations``).
 
 The residual of every sample (also those other checks rejected) is returned as well: the
 clean stage uses it to *confirm* the calls of the noisier checks (``PhaseParams.confirm_m``):
@@ -33,10 +41,12 @@ Pure numpy; positions float64 (n, J, 3) metres, sensor frame.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from kinlog.joints import JointSet
-from kinlog.stages.clean.extras import nan_median_last
+from kinlog.stages.clean.extras import finite3, nan_median_last
 from kinlog.stages.clean.params import PhaseParams
 from kinlog.types import TrackingState
 
@@ -142,6 +152,77 @@ def gait_phase(sig: np.ndarray, t_s: np.ndarray, period: float, tol: float = 0.3
     return ph
 
 
+def _fill_holes(out: np.ndarray) -> np.ndarray:
+    """A joint with no accepted sample in a node takes the mean of its nearest filled
+    neighbours, circularly, up to 3 nodes away (values (K, J, 3))."""
+    for _ in range(3):
+        hole = np.isnan(out)
+        if not hole.any():
+            break
+        prev, nxt = np.roll(out, 1, axis=0), np.roll(out, -1, axis=0)
+        fill = np.where(np.isnan(prev), nxt, np.where(np.isnan(nxt), prev, 0.5 * (prev + nxt)))
+        out = np.where(hole, fill, out)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class PhaseBins:
+    """Templates of several sample masks over the same phase bins (``phase_templates_multi``).
+
+    Attributes:
+        node: float64 (K,) node phases, ascending in [0, 1) (the non-empty bins).
+        values: list of float64 (K, J, 3), one per mask (holes filled up to 3 nodes away).
+        node_bin: int64 (K,) the bin of each node; node_of_bin: int64 (bins,), -1 for empty bins.
+        frames: float64 (K,) frames per node; counts: list of float64 (K, J) accepted samples
+            per node and joint, one per mask.
+    """
+
+    node: np.ndarray
+    values: list[np.ndarray]
+    node_bin: np.ndarray
+    node_of_bin: np.ndarray
+    frames: np.ndarray
+    counts: list[np.ndarray]
+
+
+def phase_templates_multi(rel: np.ndarray, oks: list[np.ndarray], phase: np.ndarray, bins: int) -> PhaseBins:
+    """``phase_templates`` for several masks of the same samples at once (one sort)."""
+    j = rel.shape[1]
+    m = len(oks)
+    have = np.isfinite(phase)
+    b = np.where(have, np.minimum((np.nan_to_num(phase) * bins).astype(np.int64), bins - 1), -1)
+    order = np.argsort(b, kind="stable")
+    order = order[b[order] >= 0]
+    bs = b[order]
+    counts = np.bincount(bs, minlength=bins)
+    width = int(counts.max()) if counts.size else 0
+    if width == 0:
+        return PhaseBins(np.zeros(0), [np.full((0, j, 3), np.nan)] * m, np.zeros(0, np.int64),
+                         np.full(bins, -1, np.int64), np.zeros(0), [np.zeros((0, j))] * m)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot = np.arange(bs.size) - start[bs]
+    pg = np.full((bins, width), np.nan)
+    pg[bs, slot] = phase[order]
+    node = nan_median_last(pg)
+    ro = rel[order]
+    # (bin, joint, axis, slot): the samples of a bin contiguous on the last axis, so the sort
+    # that takes the median needs no transposed copy
+    grid = np.full((bins, m * j, 3, width), np.nan)
+    cnt = []
+    for i, ok in enumerate(oks):
+        oo = ok[order]
+        grid[bs, i * j:(i + 1) * j, :, slot] = np.where(oo[:, :, None], ro, np.nan)
+        cnt.append(np.bincount((bs[:, None] * j + np.arange(j)).ravel(), weights=oo.ravel(),
+                               minlength=bins * j).reshape(bins, j))
+    out = nan_median_last(grid)
+    keep = counts > 0
+    node_bin = np.flatnonzero(keep)
+    node_of_bin = np.where(keep, np.cumsum(keep) - 1, -1)
+    vals = [_fill_holes(out[keep, i * j:(i + 1) * j]) for i in range(m)]
+    return PhaseBins(node[keep], vals, node_bin, node_of_bin, counts[keep].astype(np.float64),
+                     [c[keep] for c in cnt])
+
+
 def phase_templates(rel: np.ndarray, ok: np.ndarray, phase: np.ndarray, bins: int
                     ) -> tuple[np.ndarray, np.ndarray]:
     """Robust path of each joint over the gait cycle.
@@ -155,36 +236,8 @@ def phase_templates(rel: np.ndarray, ok: np.ndarray, phase: np.ndarray, bins: in
         (node phases float64 (K,) ascending in [0, 1), values float64 (K, J, 3), NaN where
         no accepted sample of that joint fell in the bin and no neighbour within 3 nodes had one).
     """
-    n, j, _ = rel.shape
-    have = np.isfinite(phase)
-    b = np.where(have, np.minimum((np.nan_to_num(phase) * bins).astype(np.int64), bins - 1), -1)
-    order = np.argsort(b, kind="stable")
-    order = order[b[order] >= 0]
-    bs = b[order]
-    counts = np.bincount(bs, minlength=bins)
-    width = int(counts.max()) if counts.size else 0
-    if width == 0:
-        return np.zeros(0), np.full((0, j, 3), np.nan)
-    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    slot = np.arange(bs.size) - start[bs]
-    pg = np.full((bins, width), np.nan)
-    pg[bs, slot] = phase[order]
-    node = nan_median_last(pg)
-    grid = np.full((bins, width, j, 3), np.nan)
-    grid[bs, slot] = np.where(ok[order][:, :, None], rel[order], np.nan)
-    out = nan_median_last(grid.transpose(0, 2, 3, 1))
-    keep = counts > 0
-    node, out = node[keep], out[keep]
-    # a joint with no accepted sample in a node takes the mean of its nearest filled
-    # neighbours, circularly, up to 3 nodes away
-    for _ in range(3):
-        hole = np.isnan(out)
-        if not hole.any():
-            break
-        prev, nxt = np.roll(out, 1, axis=0), np.roll(out, -1, axis=0)
-        fill = np.where(np.isnan(prev), nxt, np.where(np.isnan(nxt), prev, 0.5 * (prev + nxt)))
-        out = np.where(hole, fill, out)
-    return node, out
+    pb = phase_templates_multi(rel, [ok], phase, bins)
+    return pb.node, pb.values[0]
 
 
 def template_at(node: np.ndarray, tmpl: np.ndarray, phase: np.ndarray) -> np.ndarray:
@@ -211,14 +264,126 @@ def template_at(node: np.ndarray, tmpl: np.ndarray, phase: np.ndarray) -> np.nda
     return out
 
 
+def fit_reflection(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Least-squares improper rigid map ``b ~ M a + t`` with ``det M = -1`` (a mirror, Kabsch
+    with the determinant forced): the body's sagittal-plane reflection in the sensor frame.
+
+    Args:
+        a, b: float64 (m, 3) paired points.
+
+    Returns:
+        (M float64 (3, 3), t float64 (3,)), or None with fewer than 10 pairs or a degenerate
+        (collinear) configuration.
+    """
+    if a.shape[0] < 10:
+        return None
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    h = (a - ca).T @ (b - cb)
+    try:
+        u, sv, vt = np.linalg.svd(h)
+    except np.linalg.LinAlgError:
+        return None
+    if not sv[1] > 1e-9 * max(sv[0], 1e-12):
+        return None
+    # the best rotation is V U^T; the best improper map flips the axis of the smallest
+    # singular value so that the determinant is -1
+    d = np.ones(3)
+    d[2] = -1.0 if np.linalg.det(vt.T @ u.T) > 0 else 1.0
+    m = vt.T @ np.diag(d) @ u.T
+    return m, cb - m @ ca
+
+
+def fit_reflection_trimmed(a: np.ndarray, b: np.ndarray, rounds: int = 2) -> tuple[np.ndarray, np.ndarray] | None:
+    """``fit_reflection`` refitted ``rounds`` times without the pairs farther than
+    max(2.5 x the median distance, 2 cm): a twin pair on a mislabelled or still drifted
+    template would otherwise tilt and shift the plane by centimetres."""
+    refl = fit_reflection(a, b)
+    for _ in range(rounds):
+        if refl is None:
+            return None
+        e = np.sqrt(((a @ refl[0].T + refl[1] - b) ** 2).sum(axis=1))
+        keep = e <= max(2.5 * float(np.median(e)), 0.02)
+        refl = fit_reflection(a[keep], b[keep])
+    return refl
+
+
+def mirror_template(pb: PhaseBins, i_tracked: int, i_all: int, bins: int, js: JointSet, params: PhaseParams
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Each joint's expected place from TRACKED samples, its hidden phases from its mirrored twin.
+
+    Self-occlusion recurs at the same gait phases stride after stride (the far arm passes
+    behind the trunk at the same point of every swing), so a template built from every sample
+    learns the drift it should detect. Built from TRACKED samples only, a joint's template has
+    holes exactly where it is hidden. A walker is left/right symmetric half a stride apart:
+    the right wrist at phase p is the mirror image of the left wrist at phase p + 0.5, which
+    the sensor usually sees when the left one is hidden (the near side). The mirror (the
+    body's sagittal plane in the sensor frame, any orientation) is fitted, not assumed: the
+    improper rigid map (``fit_reflection_trimmed``) from the twins' shifted templates onto the
+    joints' own templates over every (node, sided joint) where both are covered.
+
+    Args:
+        pb: templates over the phase bins, ``pb.values[i_tracked]`` of the TRACKED accepted
+            samples, ``pb.values[i_all]`` of all accepted samples (the fallback).
+
+    Returns:
+        (template per node float64 (K, J, 3), source per node int8 (K, J): 0 the joint's own
+        TRACKED template (at least ``coverage`` of the node's frames have a TRACKED sample), 1
+        its mirrored twin, -1 the template of all samples (neither is available)).
+    """
+    k, j = pb.counts[i_tracked].shape
+    own = pb.values[i_tracked]
+    out = pb.values[i_all].copy()
+    src = np.full((k, j), -1, dtype=np.int8)
+    if k == 0:
+        return out, src
+    cov = pb.counts[i_tracked] / np.maximum(pb.frames, 1.0)[:, None]
+    good = (cov >= params.coverage) & np.isfinite(own).all(axis=2)
+    out[good] = own[good]
+    src[good] = 0
+    mir = np.asarray(js.mirror)
+    sided = mir != np.arange(j)
+    if not params.mirror or not sided.any():
+        return out, src
+    ph2 = (pb.node + 0.5) % 1.0
+    twin = template_at(pb.node, own, ph2)[:, mir]
+    b2 = np.minimum((ph2 * bins).astype(np.int64), bins - 1)
+    n2 = pb.node_of_bin[b2]
+    cov_all = np.vstack([cov, np.zeros((1, j))])  # row -1: an empty bin, not covered
+    cov2 = cov_all[n2][:, mir]
+    good2 = (cov2 >= params.coverage) & np.isfinite(twin).all(axis=2) & sided[None]
+    pair = good & good2
+    refl = fit_reflection_trimmed(twin[pair], own[pair])
+    if refl is None:
+        return out, src
+    m, tr = refl
+    mirrored = twin @ m.T + tr
+    # how well the mirrored twin predicts the joint where both are known (the joint visible
+    # at p, its twin at p + 0.5): per joint, the median distance between the two templates
+    gap = np.where(pair, np.sqrt(((mirrored - own) ** 2).sum(axis=2)), np.nan)
+    n_pair = (pair * pb.frames[:, None]).sum(axis=0)  # frames, not nodes
+    q = np.full(j, np.inf)
+    for jj in np.flatnonzero((n_pair >= params.mirror_min_pairs) & (n_pair > 0)):
+        q[jj] = np.median(gap[pair[:, jj], jj])
+    checked = q <= params.mirror_max_gap_m
+    # a joint hidden wherever its twin is seen cannot be checked: its mirror is used only
+    # where the twin is seen in nearly every stride
+    unchecked = ~np.isfinite(q)
+    use_m = ~good & good2 & (checked[None] | (unchecked[None] & (cov2 >= params.mirror_solo_coverage)))
+    out[use_m] = mirrored[use_m]
+    src[use_m] = 1
+    return out, src
+
+
 def phase_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, t_ns: np.ndarray, js: JointSet,
-                  params: PhaseParams) -> tuple[np.ndarray, np.ndarray]:
+                  params: PhaseParams, info: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Samples off their joint's gait-phase template (see the module docstring).
 
     Args:
         pos: float64 (n, J, 3) sensor frame, metres; ok: bool (n, J) samples still accepted
             (only they build the templates and only they can be rejected);
         state: uint8 (n, J) tracking states; t_ns: int64 (n,) host times.
+        info: optional dict, filled with ``mirror_calls`` (rejections judged against a
+            mirrored twin) and ``mirror_samples`` (samples whose template came from one).
 
     Returns:
         (bool (n, J) samples to reject, float64 (n, J) residual in metres of EVERY finite
@@ -234,7 +399,7 @@ def phase_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, t_ns: np.n
         return bad, resid
     pel = _pelvis(js)
     rel = pos - pos[:, pel][:, None]
-    finite = np.isfinite(rel).all(axis=2)
+    finite = finite3(rel)
     base = ok & ok[:, [pel]] & finite
     # the pelvis itself (the origin of the others) against its own loop in the sensor frame,
     # about its median position (a treadmill walker stays in place)
@@ -257,9 +422,25 @@ def phase_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, t_ns: np.n
     inferred = state == TrackingState.INFERRED
     judge = base if params.tracked else base & inferred
     use = base.copy()
+    src = np.full((n, j), -1, dtype=np.int8)
+    if params.toward_cos > -1:
+        # occlusion drift pulls a hidden joint towards the sensor (the visible surface): the
+        # horizontal direction from each sample to the sensor (the origin of its frame)
+        uh = -pos[..., [0, 2]]
+        uh /= np.maximum(np.sqrt((uh ** 2).sum(axis=2)), 1e-9)[..., None]
+    have = np.isfinite(phase)
+    fbin = np.minimum((np.where(have, phase, 0.0) * params.bins).astype(np.int64), params.bins - 1)
     for _ in range(params.iterations):
-        node, tmpl = phase_templates(rel, use, phase, params.bins)
-        d = rel - template_at(node, tmpl, phase)
+        if params.mirror:
+            pb = phase_templates_multi(rel, [use, use & ~inferred], phase, params.bins)
+            tm, src_node = mirror_template(pb, 1, 0, params.bins, js, params)
+            expect = template_at(pb.node, tm, phase)
+            if pb.node.size:
+                src = np.where(have[:, None], src_node[np.maximum(pb.node_of_bin[fbin], 0)], -1).astype(np.int8)
+        else:
+            node, tmpl = phase_templates(rel, use, phase, params.bins)
+            expect = template_at(node, tmpl, phase)
+        d = rel - expect
         r = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2)  # faster than linalg.norm here
         r[~finite] = np.nan
         # the robust scale from every 2nd frame: as good a median, half the sorting
@@ -271,7 +452,17 @@ def phase_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, t_ns: np.n
             thr = np.maximum(params.floor_m, med + params.k_mad * scale)
             thr_inf = np.maximum(params.inferred_floor_m, med + params.inferred_k_mad * scale)
             lim = np.where(inferred, thr_inf[None], thr[None])
+            if params.mirror:
+                # against a mirrored twin: an absolute line for INFERRED samples (the residual
+                # spread of this joint's own samples says nothing of how well the twin fits)
+                lim = np.where(src == 1, np.where(inferred, params.mirror_floor_m, np.inf), lim)
             bad = judge & (r > lim) & (cnt[None] >= 5)
+            if params.toward_cos > -1:
+                toward = (d[..., [0, 2]] * uh).sum(axis=2) / np.maximum(r, 1e-12)
+                bad &= ~inferred | (toward >= params.toward_cos)
         use = base & ~bad
         resid = r
+    if info is not None:
+        info["mirror_samples"] = int(((src == 1) & base).sum())
+        info["mirror_calls"] = int((bad & ok & (src == 1)).sum())
     return bad & ok, resid

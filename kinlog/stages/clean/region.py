@@ -50,7 +50,7 @@ def region_outside(pos: np.ndarray, js: JointSet, params: RegionParams, centre: 
         pos: float64 (n_frames, n_joints, 3), sensor frame, metres.
         centre: float64 (3,), the subject's median pelvis (treadmill centre) in the same frame.
     """
-    finite = np.isfinite(pos).all(axis=2)
+    finite = np.isfinite(pos[..., 0]) & np.isfinite(pos[..., 1]) & np.isfinite(pos[..., 2])
     if not np.isfinite(centre).all():
         return np.zeros(finite.shape, dtype=bool)
     lim = joint_limits(js, params, centre)

@@ -45,8 +45,14 @@ def cluster_rules(
     small = res.counts <= (n_pts / (small_cluster_div * k_arr))[:, None]  # (S, K)
     lab = np.where(mask, res.labels, 0)
     c = np.where(np.isfinite(res.centres), res.centres, 0.0)
-    own = np.take_along_axis(c, lab[:, :, None].repeat(3, axis=2), axis=1)  # (S, N, 3)
-    d = np.sqrt(((np.where(mask[:, :, None], x, 0.0) - own) ** 2).sum(axis=2))
+    # distance to the own centre, per coordinate plane ((dx^2 + dy^2) + dz^2: the order of a
+    # sum over the last axis; a reduction over a length-3 axis is slow)
+    d2 = np.zeros((s, n))
+    for a in range(3):
+        e = np.where(mask, x[:, :, a], 0.0) - np.take_along_axis(c[:, :, a], lab, axis=1)
+        e *= e
+        d2 += e
+    d = np.sqrt(d2)
     flat = (lab + (np.arange(s) * kk)[:, None]).ravel()
     w = mask.ravel().astype(np.float64)
     cnt = np.maximum(res.counts.astype(np.float64), 1.0)
