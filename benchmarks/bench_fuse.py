@@ -50,13 +50,19 @@ def bench_speed(repeats: int) -> None:
         p = FuseParams(method=meth, sensor="kinect3")
         sf = StreamingFuser(p, st.sensors, 25)
         ts = np.empty(st.x.shape[0])
+        frames = []
         for k in range(st.x.shape[0]):
             t = time.perf_counter()
-            sf.push(st.x[k], st.valid[k], st.state[k], t_ns=int(st.t_ns[k]))
+            fr = sf.push(st.x[k], st.valid[k], st.state[k], t_ns=int(st.t_ns[k]))
             ts[k] = time.perf_counter() - t
+            if fr is not None:
+                frames.append(fr)
+        frames += sf.flush()
+        diff = np.nanmax(np.abs(np.stack([f.positions for f in frames]) - fuse(ss.aligned, p).fused.positions))
         # the median is the CPU cost per frame; the mean also counts preemption on a shared machine
         per = float(np.median(ts))
-        print(f"  streaming {meth:10s} median {per * 1e3:.3f} ms/frame (mean {ts.mean() * 1e3:.3f})"
+        print(f"  streaming {meth:10s} median {per * 1e3:.3f} ms/frame (mean {ts.mean() * 1e3:.3f}), "
+              f"lag {sf.lag} frames, max |streaming - batch| {diff:.1e} m"
               + ("  <= 0.2 ms ok" if per <= 2e-4 else "  > 0.2 ms"))
 
 
@@ -73,7 +79,7 @@ def bench_paper_estimator() -> None:
         x[:, 2, :, 2] -= bias_cm / 100
         valid = np.ones(x.shape[:3], bool)
         paper, nf = m.awf_paper_variances(x, valid, 1e-12)
-        pair, _ = m.kinlog_variances(x, valid, KinlogParams(window_frames=3000), 1e-12)
+        pair, _ = m.kinlog_variances(x, valid, KinlogParams(window_frames=3000, centered=True), 1e-12)
         ep = paper[-1, :, 0] / true
         ek = pair[1500, :, 0] / true
         print(f"  centre z={centre[2]:.1f} m, bias +-{bias_cm:.1f} cm: paper/true = {np.array2string(ep, precision=2)}"
@@ -107,8 +113,11 @@ def bench_accuracy(seeds: list[int], duration: float) -> None:
     print(f"== accuracy vs truth: simulate -> clean -> align -> fuse, {duration:.0f} s sessions, default faults")
     sessions = _sim_sessions(seeds, duration)
     variants = {m_: FuseParams(method=m_, sensor="kinect3") for m_ in METHODS}
-    variants["kinlog causal (streaming)"] = replace(FuseParams(), kinlog=replace(KinlogParams(), centered=False))
-    variants["kinlog no smoothing"] = replace(FuseParams(), kinlog=replace(KinlogParams(), smooth_frames=0))
+    kp = KinlogParams()
+    variants["kinlog centred var window"] = replace(FuseParams(), kinlog=replace(kp, centered=True))
+    variants["kinlog cv, no bone proj."] = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, bones=False)))
+    variants["kinlog no smoother"] = replace(FuseParams(), kinlog=replace(kp, smoother="none"))
+    variants["kinlog old (SG9, centred)"] = replace(FuseParams(), kinlog=replace(kp, smoother="savgol", centered=True))
     variants["kinlog no cross-view"] = replace(FuseParams(), consensus=replace(FuseParams().consensus, enabled=False))
     res: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}
     best_single = []
@@ -145,8 +154,54 @@ def bench_accuracy(seeds: list[int], duration: float) -> None:
     for k in variants:
         e = np.array([x for x, _ in res[k]])
         c = np.array([x for _, x in res[k]])
-        print(f"  {k:28s} {e.mean() * 100:6.2f}       {np.mean(e / avg):6.2f}   {np.mean(e / bs):6.2f}      "
-              f"{c.mean():.4f}  (per seed /avg max {np.max(e / avg):.2f}, /single max {np.max(e / bs):.2f})")
+        print(f"  {k:28s} {e.mean() * 100:6.2f}       {np.mean(e / avg):6.3f}  {np.mean(e / bs):6.3f}      "
+              f"{c.mean():.4f}  (per seed /avg max {np.max(e / avg):.3f}, /single max {np.max(e / bs):.3f})")
+    bench_decomposition(sessions)
+
+
+def _classes() -> dict[str, list[int]]:
+    from kinlog.joints import KINECT_V2
+    from kinlog.stages.fuse.smoother import CLASSES, joint_classes
+
+    cls = joint_classes(KINECT_V2.joints)
+    return {c: np.nonzero(cls == i)[0].tolist() for i, c in enumerate(CLASSES)} | {"all": list(range(25))}
+
+
+def bench_decomposition(sessions: list) -> None:
+    """Where the error is: per joint class, the mean squared error split into the per-joint
+    time-mean (bias: calibration / view bias, which no smoothing removes) and the fluctuation
+    (these two add up); the fluctuation's parts slower and faster than a 15-frame moving average
+    (not orthogonal); the share from joint-frames > 10 cm."""
+    print("== error decomposition (cm^2 per joint-frame, mean over sessions): total = bias + fluctuation;"
+          " slow/fast = the fluctuation split by a 15-frame moving average (not additive)")
+    rows: dict[str, dict[str, list[np.ndarray]]] = {}
+    for _, al, tru in sessions:
+        for name, p in (("average", FuseParams(method="average")), ("kinlog", FuseParams())):
+            e = fuse(al, p).fused.positions - tru
+            ok = np.isfinite(e).all(axis=-1)
+            for c, idx in _classes().items():
+                ee, oo = e[:, idx], ok[:, idx]
+                ez = np.where(oo[..., None], ee, 0.0)
+                b = ez.sum(0) / np.maximum(oo.sum(0), 1)[:, None]
+                fl = np.where(oo[..., None], ee - b, 0.0)
+                cs = np.concatenate([np.zeros((1, *fl.shape[1:])), np.cumsum(fl, 0)])
+                cn = np.concatenate([np.zeros((1, oo.shape[1])), np.cumsum(oo, 0)])
+                f = fl.shape[0]
+                lo, hi = np.clip(np.arange(f) - 7, 0, f), np.clip(np.arange(f) + 8, 0, f)
+                slow = (cs[hi] - cs[lo]) / np.maximum(cn[hi] - cn[lo], 1)[..., None]
+                fast = np.where(oo[..., None], fl - slow, 0.0)
+                slow = np.where(oo[..., None], slow, 0.0)
+                n = max(int(oo.sum()), 1)
+                d = np.sqrt(np.sum(ez**2, -1))
+                rows.setdefault(name, {}).setdefault(c, []).append(1e4 * np.array([
+                    np.sum(ez**2) / n, np.sum(oo.sum(0)[:, None] * b**2) / n, np.sum(slow**2) / n,
+                    np.sum(fast**2) / n, np.sum(np.where(d > 0.1, d**2, 0.0)) / n]))
+    for name, per in rows.items():
+        print(f"  {name}")
+        for c, v in per.items():
+            t, b, sl, fa, big = np.mean(v, 0)
+            print(f"    {c:6s} RMSE {np.sqrt(t):5.2f} cm: total {t:5.2f} = bias {b:5.2f} + fluct. {t - b:5.2f};"
+                  f" slow {sl:5.2f}, fast {fa:5.2f}  (> 10 cm: {big:4.2f})")
 
 
 def bench_synthetic(seeds: list[int]) -> None:

@@ -70,7 +70,7 @@ def test_kinlog_pairwise_recovers_variances_with_bias_far_from_origin(seed: int)
     biases = [(0.02, 0, 0), (0, -0.015, 0.01), (0, 0, 0), (-0.01, 0, 0.02), (0.0, 0.03, 0)]
     aligned, _ = _static(stds, 3000, seed, centre=(0.3, 0.2, 2.5), biases=biases)
     st = stack(aligned)
-    p = KinlogParams(window_frames=3000)
+    p = KinlogParams(window_frames=3000, centered=True)  # the whole series around frame 1500
     var, _ = m.kinlog_variances(st.x, st.valid, p, 1e-9)
     est = var[1500, :, 0]
     true = 3 * np.square(stds)
@@ -257,7 +257,9 @@ def test_ambiguous_two_sensor_joint_is_marked_inferred() -> None:
 @pytest.mark.parametrize("method", METHODS)
 def test_streaming_matches_batch(method: str) -> None:
     ss = synth_session(default_mix(5), n_frames=150, seed=3)
-    p = FuseParams(method=method, sensor="kinect2", kinlog=KinlogParams(window_frames=20, centered=False))
+    # frame-by-frame (no lag): kinlog without the fixed-lag smoother (tested in tests/stages/fuse/)
+    p = FuseParams(method=method, sensor="kinect2",
+                   kinlog=KinlogParams(window_frames=20, centered=False, smoother="savgol"))
     batch = fuse(ss.aligned, p)
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2])
@@ -270,15 +272,17 @@ def test_streaming_matches_batch(method: str) -> None:
     assert sf.n_floored == batch.summary["floored"]
 
 
-def test_default_streaming_is_the_causal_variant() -> None:
+def test_default_streaming_equals_batch_with_its_lag() -> None:
     ss = synth_session(default_mix(3), n_frames=80, seed=9)
     p = FuseParams()
-    assert p.kinlog.centered
+    assert not p.kinlog.centered  # causal variance window: the streaming form can equal the batch
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2])
-    out = np.stack([sf.push(st.x[k], st.valid[k], st.state[k]).positions for k in range(st.x.shape[0])])
-    causal = fuse(ss.aligned, replace(p, kinlog=replace(p.kinlog, centered=False))).fused.positions
-    np.testing.assert_allclose(out, causal, atol=1e-12, rtol=0, equal_nan=True)
+    frames = [fr for k in range(st.x.shape[0]) if (fr := sf.push(st.x[k], st.valid[k], st.state[k])) is not None]
+    frames += sf.flush()
+    assert [f.index for f in frames] == list(range(st.x.shape[0])) and sf.lag == p.kinlog.cv.half_window
+    out = np.stack([f.positions for f in frames])
+    np.testing.assert_allclose(out, fuse(ss.aligned, p).fused.positions, atol=1e-9, rtol=0, equal_nan=True)
 
 
 # -- leave-one-out ---------------------------------------------------------------------------
@@ -332,7 +336,7 @@ def test_masked_savgol_reduces_white_noise(rng: np.random.Generator) -> None:
 
 def test_streaming_smoothing_matches_batch_causal() -> None:
     ss = synth_session(default_mix(3), n_frames=90, seed=4)
-    p = FuseParams(kinlog=KinlogParams(centered=False, smooth_causal=True, smooth_frames=7))
+    p = FuseParams(kinlog=KinlogParams(centered=False, smooth_causal=True, smooth_frames=7, smoother="savgol"))
     batch = fuse(ss.aligned, p)
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2])

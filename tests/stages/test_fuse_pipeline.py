@@ -46,9 +46,9 @@ def sim_sessions() -> list:
 
 
 def test_default_against_truth_on_simulated_sessions(sim_sessions: list) -> None:
-    """Measured (docs/fuse.md): the default is ~0.9x the average's RMSE and ~0.55x the best
-    single sensor's; the issue's 0.8x-average target is NOT met (per-frame weighting is bounded
-    by the oracle at ~0.95x the average on this simulator). The asserts pin what is achieved."""
+    """Measured (docs/fuse.md, seeds 0-7 and 40-44): the default (weights, fixed-lag CV smoother,
+    bone-length projection) is ~0.80x the average's RMSE (per seed 0.78-0.83) and ~0.47x the best
+    single sensor's. The asserts pin what is achieved with a margin for upstream changes."""
     from kinlog.metrics.truth import coverage, joint_errors, rms
 
     r_avg, r_single, r_paper = [], [], []
@@ -61,8 +61,8 @@ def test_default_against_truth_on_simulated_sessions(sim_sessions: list) -> None
         r_single.append(e["kinlog"] / min(singles))
         r_paper.append(e["awf-paper"] / e["average"])
         assert coverage(fuse(aligned, FuseParams()).fused) >= coverage(fuse(aligned, FuseParams(method="average")).fused)
-    assert np.mean(r_avg) < 0.97 and max(r_avg) < 1.0
-    assert np.mean(r_single) <= 0.6
+    assert np.mean(r_avg) < 0.84 and max(r_avg) < 0.88
+    assert np.mean(r_single) <= 0.55
     assert np.mean(r_paper) > 1.0  # the paper's estimator is worse than the plain average here
 
 

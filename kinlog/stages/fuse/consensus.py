@@ -41,21 +41,35 @@ def masked_median(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """
     n_s = x.shape[-3]
     c = valid.sum(axis=-2)[..., None]  # (..., j, 1)
-    xs = np.where(valid[..., None], x, np.inf)
-    if xs.size <= 4096:
+    if x.size <= 4096:
         # one frame (streaming): a plain sort; sorting is exact, so this equals the network
-        srt = np.sort(xs, axis=-3)
-        rows = [srt[..., i, :, :] for i in range(n_s)]
-    else:
-        # odd-even transposition sort over the (short) sensor axis: n passes of elementwise
-        # min/max, much faster than np.sort on many 5-element rows
-        rows = [xs[..., i, :, :] for i in range(n_s)]
-        for step in range(n_s):
-            for i in range(step % 2, n_s - 1, 2):
-                rows[i], rows[i + 1] = np.minimum(rows[i], rows[i + 1]), np.maximum(rows[i], rows[i + 1])
-    med = np.full(rows[0].shape, np.nan)
-    for k in range(1, n_s + 1):
-        np.copyto(med, 0.5 * (rows[(k - 1) // 2] + rows[k // 2]), where=c == k)
+        srt = np.sort(np.where(valid[..., None], x, np.inf), axis=-3)
+        lo = np.maximum(c - 1, 0)[..., None, :, :] // 2
+        hi = (c // 2)[..., None, :, :]
+        med = 0.5 * (np.take_along_axis(srt, lo, axis=-3) + np.take_along_axis(srt, hi, axis=-3))[..., 0, :, :]
+        return np.where(c > 0, med, np.nan)
+    # odd-even transposition sort over the (short) sensor axis: n passes of elementwise
+    # min/max, much faster than np.sort on many 5-element rows; one contiguous array per
+    # sensor (min/max on strided views is twice as slow)
+    xi = x.copy()
+    xi[~valid] = np.inf
+    rows = [np.ascontiguousarray(xi[..., i, :, :]) for i in range(n_s)]
+    for step in range(n_s):
+        for i in range(step % 2, n_s - 1, 2):
+            rows[i], rows[i + 1] = np.minimum(rows[i], rows[i + 1]), np.maximum(rows[i], rows[i + 1])
+    # all sensors valid (the common case) on whole arrays; the other joint-frames gathered
+    med = 0.5 * (rows[(n_s - 1) // 2] + rows[n_s // 2])
+    cnt = c[..., 0]
+    few = cnt < n_s
+    if few.any():
+        idx = np.nonzero(few)
+        cc = cnt[idx]
+        stacked = np.stack([r[idx] for r in rows])  # (n_s, m, 3)
+        m = np.arange(cc.size)
+        lo, hi = np.maximum(cc - 1, 0) // 2, cc // 2
+        part = 0.5 * (stacked[lo, m] + stacked[hi, m])
+        part[cc == 0] = np.nan
+        med[idx] = part
     return med
 
 

@@ -12,7 +12,8 @@ from kinlog.errors import EmptyInputError, ParameterError, StageError
 from kinlog.joints import JointSet
 from kinlog.stages.fuse import methods as m
 from kinlog.stages.fuse.consensus import cross_view_check
-from kinlog.stages.fuse.params import METHOD_NAMES, FuseParams
+from kinlog.stages.fuse.params import METHOD_NAMES, CvSmootherParams, FuseParams
+from kinlog.stages.fuse.smoother import CvSetup, apply_cv, fused_variance
 from kinlog.types import FusionWeights, Reason, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
@@ -81,10 +82,18 @@ def stack(aligned: dict[str, Skeletons]) -> Stacked:
             raise StageError(msg)
     x = np.stack([np.asarray(aligned[s].positions, dtype=np.float64) for s in sensors], axis=1)
     valid = np.stack([aligned[s].valid for s in sensors], axis=1).astype(bool)
-    valid &= np.isfinite(x).all(axis=-1)
+    valid &= np.isfinite(x.sum(axis=-1))  # NaN or inf in any coordinate (metres cannot overflow)
     x[~valid] = np.nan  # a fresh array from np.stack: the inputs are not touched
     state = np.stack([aligned[s].state for s in sensors], axis=1).astype(np.uint8)
     return Stacked(sensors, np.asarray(first.t_ns, dtype=np.int64), x, valid, state, first.frame, first.joint_set)
+
+
+def cv_setup(joint_set: JointSet | None, p: CvSmootherParams, n_joints: int) -> CvSetup:
+    """The smoother's per-joint constants (classes, q dt^3 / r, bone groups). Positions whose
+    joint count is not the joint set's (hand-made test arrays) get the trunk class and no bones."""
+    if joint_set is not None and len(joint_set.joints) == n_joints:
+        return CvSetup(tuple(joint_set.joints), joint_set.bone_index, p)
+    return CvSetup(tuple(f"joint{i}" for i in range(n_joints)), np.zeros((0, 2), np.intp), p)
 
 
 def uses_consensus(p: FuseParams) -> bool:
@@ -143,8 +152,12 @@ def fuse_stacked(st: Stacked, p: FuseParams, *, centered: bool | None = None) ->
     var, raw_w, n_floored = estimate(st, valid, p, centered=centered)
     fused, w, n = m.combine(st.x, valid, raw_w)
     c = p.kinlog.centered if centered is None else centered
-    if p.method == "kinlog" and p.kinlog.smooth_frames > 1 and (c or p.kinlog.smooth_causal):
+    if p.method == "kinlog" and p.kinlog.smoother == "savgol" and p.kinlog.smooth_frames > 1 and (
+            c or p.kinlog.smooth_causal):
         fused = m.smooth_fused(fused, n > 0, p.kinlog.smooth_frames, p.kinlog.smooth_order, c)
+    if p.method == "kinlog" and p.kinlog.smoother == "cv":
+        cs = cv_setup(st.joint_set, p.kinlog.cv, j)
+        fused = apply_cv(fused, n > 0, fused_variance(w, var, cs.classes, cs.r), cs)
     if p.method == "kalman":
         fused = m.kalman_fuse(st.t_ns, st.x, valid, p.kalman)
         var = np.where(valid, 3 * p.kalman.meas_var_m2, np.nan)

@@ -149,6 +149,8 @@ def pair_moments(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
         d = P_a - P_b, all zero where the pair is not both valid.
     """
     a, b = pairs(x.shape[-3])
+    if x.ndim > 3 and x.shape[0] > 64:
+        return _pair_moments_batch(x, valid, a, b)
     # sensor axis third from last in a contiguous copy, so np.take copies whole blocks
     xt = np.ascontiguousarray(np.moveaxis(np.where(valid[..., None], x, 0.0), -1, -3))  # (..., 3, s, j)
     vf = valid.astype(np.float64)
@@ -158,6 +160,22 @@ def pair_moments(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
     d = out[..., 1:4, :, :]
     np.subtract(np.take(xt, a, axis=-2), np.take(xt, b, axis=-2), out=d)
     d *= both[..., None, :, :]
+    np.einsum("...kpj,...kpj->...pj", d, d, out=out[..., 4, :, :])
+    return out
+
+
+def _pair_moments_batch(x: np.ndarray, valid: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`pair_moments` for many frames: the same values (bit for bit), pair by pair on
+    views instead of gathered copies (half the time for a session)."""
+    xv = np.moveaxis(x, -1, -3)  # (..., 3, s, j) view
+    out = np.empty((*x.shape[:-3], 5, a.size, x.shape[-2]))
+    both = np.empty((*x.shape[:-3], a.size, x.shape[-2]), dtype=bool)
+    for p in range(a.size):
+        np.logical_and(valid[..., a[p], :], valid[..., b[p], :], out=both[..., p, :])
+        np.subtract(xv[..., a[p], :], xv[..., b[p], :], out=out[..., 1:4, p, :])
+    out[..., 0, :, :] = both
+    d = out[..., 1:4, :, :]
+    np.copyto(d, 0.0, where=~both[..., None, :, :])  # also clears NaN of invalid samples
     np.einsum("...kpj,...kpj->...pj", d, d, out=out[..., 4, :, :])
     return out
 
@@ -268,10 +286,53 @@ def kinlog_variances(
     """
     f, s = x.shape[:2]
     centered = p.centered if centered is None else centered
-    csum = running_sums(pair_moments(x, valid))
-    v, c = pair_variances(window_sums(csum, p.window_frames, centered), p.min_pair_samples)
-    var = solve_pairs(v, c, s, p)
+    mom = pair_moments(x, valid)
+    if centered or p.update_every <= 1:
+        csum = running_sums(mom)
+        v, c = pair_variances(window_sums(csum, p.window_frames, centered), p.min_pair_samples)
+        var = solve_pairs(v, c, s, p)
+    else:
+        var = block_variances(mom, s, p)
     return _floor(var, valid, floor)
+
+
+def block_windows(p: KinlogParams) -> tuple[int, int]:
+    """(D, blocks per window) of :func:`block_variances`: the window rounded to whole blocks."""
+    d = p.update_every
+    return d, max(p.window_frames // d, 1)
+
+
+def block_variances(mom: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndarray:
+    """Causal variances, re-estimated every frame while the window fills and every D =
+    ``p.update_every`` frames after it.
+
+    With ``w = (window_frames // D) * D``: frame t < w uses the window 0..t (as the per-frame
+    path); after that the estimate is updated at the end of each block of D frames (the last
+    ``w / D`` blocks, summed in frame order as the streaming form accumulates them) and frame t
+    uses the last update at or before t. Returns (f, s, j)."""
+    d, wb = block_windows(p)
+    w = wb * d
+    f = mom.shape[0]
+    h = min(f, w)
+    out = np.empty((f, n_sensors, mom.shape[-1]))
+    v, c = pair_variances(running_sums(mom[:h])[1:], p.min_pair_samples)
+    out[:h] = solve_pairs(v, c, n_sensors, p)
+    if f <= w:
+        return out
+    nb = f // d
+    blocks = mom[0:nb * d:d].copy()
+    for i in range(1, d):
+        blocks += mom[i:nb * d:d]
+    bcs = running_sums(blocks)  # (nb + 1, ...)
+    est = [out[w - 1][None]]  # block wb - 1 ends at frame w - 1: the warm-up's last estimate
+    if nb > wb:
+        i = np.arange(wb, nb)
+        v, c = pair_variances(bcs[i + 1] - bcs[i + 1 - wb], p.min_pair_samples)
+        est.append(solve_pairs(v, c, n_sensors, p))
+    vb = np.concatenate(est)
+    t = np.arange(w, f)
+    out[w:] = vb[(t + 1) // d - wb]
+    return out
 
 
 def kinlog_raw_weights(var: np.ndarray, state: np.ndarray, p: FuseParams) -> tuple[np.ndarray, np.ndarray]:
@@ -365,62 +426,76 @@ def smooth_last(pos_buf: np.ndarray, valid_buf: np.ndarray, window: int, order: 
 
 # -- Kalman baseline (ref. [15]) ---------------------------------------------------------
 
+def kalman_measurements(x: np.ndarray, valid: np.ndarray, meas_var: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One update per frame and joint from the valid sensors: their mean and variance R / n
+    (independent sensors). x (..., s, j, 3), valid (..., s, j) -> (seen (..., j), z (..., j, 3)
+    zero where unseen, r (..., j))."""
+    n = valid.sum(axis=-2)
+    seen = n > 0
+    nn = np.maximum(n, 1)
+    z = np.where(valid[..., None], x, 0.0).sum(axis=-3) / nn[..., None]
+    return seen, z, meas_var / nn
+
+
 class KalmanState:
     """Per-joint constant-velocity filter state, shared by the batch and streaming forms.
 
-    Per joint: position and velocity per axis (j, 3, 2); the covariance depends only on the
-    measurement counts, so one 2x2 (p00, p01, p11) per joint serves all three axes.
+    Per joint: position and velocity per axis (j, 3); the covariance depends only on the
+    measurement counts, so one 2x2 (p00, p01, p11) per joint serves all three axes. Positions
+    are kept finite (0 before a track starts) so that masks can be multiplications.
     """
 
     def __init__(self, n_joints: int, p: KalmanParams) -> None:
         self.p = p
-        self.pos = np.full((n_joints, 3), np.nan)
+        self.pos = np.zeros((n_joints, 3))
         self.vel = np.zeros((n_joints, 3))
         self.p00 = np.zeros(n_joints)
         self.p01 = np.zeros(n_joints)
         self.p11 = np.zeros(n_joints)
         self.last_seen = np.full(n_joints, np.iinfo(np.int64).min // 2, dtype=np.int64)
-        self.live = np.zeros(n_joints, dtype=bool)
         self.t_prev: int | None = None
 
-    def step(self, t_ns: int, x: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """One frame. x (s, j, 3), valid (s, j). Returns fused (j, 3), NaN where unseen."""
+    def advance(self, dt: float, seen: np.ndarray, restart: np.ndarray, z: np.ndarray, r: np.ndarray
+                ) -> np.ndarray:
+        """Predict by ``dt`` seconds, update the joints seen and not restarting, (re)start the
+        others seen at their measurement. Returns the state's positions (j, 3) (not a copy)."""
         p = self.p
-        dt = 0.0 if self.t_prev is None else (t_ns - self.t_prev) * 1e-9
-        self.t_prev = t_ns
-        # predict
         q = p.accel_psd
         p00 = self.p00 + 2 * dt * self.p01 + dt * dt * self.p11 + q * dt**3 / 3
         p01 = self.p01 + dt * self.p11 + q * dt * dt / 2
         p11 = self.p11 + q * dt
         pos = self.pos + dt * self.vel
-        # measurement: mean of the valid sensors, variance R / n (independent sensors)
-        n = valid.sum(axis=0)
-        seen = n > 0
-        zsum = np.where(valid[..., None], x, 0.0).sum(axis=0)
-        z = zsum / np.maximum(n, 1)[:, None]
-        r = p.meas_var_m2 / np.maximum(n, 1)
-        gap = (t_ns - self.last_seen) * 1e-9 > p.max_gap_s
-        restart = seen & (~self.live | gap)
-        upd = seen & ~restart
+        upd = (seen & ~restart).astype(np.float64)
         sden = p00 + r
-        k0 = np.where(upd, p00 / sden, 0.0)
-        k1 = np.where(upd, p01 / sden, 0.0)
-        innov = np.where(upd[:, None], z - np.where(upd[:, None], pos, 0.0), 0.0)
-        pos = np.where(upd[:, None], pos + k0[:, None] * innov, pos)
+        k0 = p00 / sden * upd
+        k1 = p01 / sden * upd
+        innov = (z - pos) * upd[:, None]
+        pos += k0[:, None] * innov
         vel = self.vel + k1[:, None] * innov
         n00 = (1 - k0) * p00
         n01 = (1 - k0) * p01
         n11 = p11 - k1 * p01
-        # (re)start a track at the measurement
-        pos = np.where(restart[:, None], z, pos)
-        vel = np.where(restart[:, None], 0.0, vel)
-        n00 = np.where(restart, r, n00)
-        n01 = np.where(restart, 0.0, n01)
-        n11 = np.where(restart, p.init_vel_var, n11)
-        # a track unseen for too long dies (its state is not used again until it restarts)
-        self.live = (self.live | restart) & ~(~seen & gap)
+        if restart.any():
+            rs = restart[:, None]
+            pos = np.where(rs, z, pos)
+            vel = np.where(rs, 0.0, vel)
+            n00 = np.where(restart, r, n00)
+            n01 = np.where(restart, 0.0, n01)
+            n11 = np.where(restart, p.init_vel_var, n11)
         self.pos, self.vel, self.p00, self.p01, self.p11 = pos, vel, n00, n01, n11
+        return pos
+
+    def step(self, t_ns: int, x: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """One frame. x (s, j, 3), valid (s, j). Returns fused (j, 3), NaN where unseen.
+
+        A joint restarts its track when seen for the first time or after more than
+        ``max_gap_s`` unseen (its state is not used meanwhile)."""
+        dt = 0.0 if self.t_prev is None else (t_ns - self.t_prev) * 1e-9
+        self.t_prev = t_ns
+        seen, z, r = kalman_measurements(x, valid, self.p.meas_var_m2)
+        restart = seen & ((t_ns - self.last_seen) * 1e-9 > self.p.max_gap_s)
+        pos = self.advance(dt, seen, restart, z, r)
         self.last_seen = np.where(seen, t_ns, self.last_seen)
         out = pos.copy()
         out[~seen] = np.nan
@@ -428,11 +503,21 @@ class KalmanState:
 
 
 def kalman_fuse(t_ns: np.ndarray, x: np.ndarray, valid: np.ndarray, p: KalmanParams) -> np.ndarray:
-    """Forward (causal) filter over the whole series. Returns fused (f, j, 3)."""
-    ks = KalmanState(x.shape[2], p)
-    out = np.empty((x.shape[0], x.shape[2], 3))
-    for k in range(x.shape[0]):
-        out[k] = ks.step(int(t_ns[k]), x[k], valid[k])
+    """Forward (causal) filter over the whole series. Returns fused (f, j, 3).
+
+    The per-frame measurements and track restarts are computed for all frames at once (the
+    same arithmetic as :meth:`KalmanState.step`); only the recursion loops over frames."""
+    f, j = x.shape[0], x.shape[2]
+    seen, z, r = kalman_measurements(x, valid, p.meas_var_m2)
+    t = np.asarray(t_ns, dtype=np.int64)
+    never = np.iinfo(np.int64).min // 2
+    last = np.maximum.accumulate(np.where(seen, t[:, None], never), axis=0)
+    before = np.vstack([np.full((1, j), never, dtype=np.int64), last[:-1]])
+    restart = seen & ((t[:, None] - before) * 1e-9 > p.max_gap_s)
+    dts = np.concatenate([[0.0], np.diff(t) * 1e-9])
+    ks = KalmanState(j, p)
+    out = np.empty((f, j, 3))
+    for k in range(f):
+        out[k] = ks.advance(float(dts[k]), seen[k], restart[k], z[k], r[k])
+    out[~seen] = np.nan
     return out
-
-

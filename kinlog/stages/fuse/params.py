@@ -65,9 +65,9 @@ class ConsensusParams:
             apart. ``"keep"`` (default): neither can be blamed from geometry, both are kept and
             the fused joint is marked INFERRED (counted as ``ambiguous``). ``"state"``: the one
             whose tracking state is worse (INFERRED vs TRACKED) is rejected, equal states as
-            ``"keep"``. On the real NTU set ``"state"`` made the leave-one-out error worse: the
-            mis-tracking camera reports its wrong hand as TRACKED while the right one says
-            INFERRED (docs/fuse.md).
+            ``"keep"``. On the real NTU set ``"state"`` was worse with earlier clean/align versions
+            and is equal now: the mis-tracking camera reports its wrong hand as TRACKED while
+            the right one says INFERRED (docs/fuse.md).
     """
 
     enabled: bool = True
@@ -87,19 +87,91 @@ class ConsensusParams:
 
 
 @dataclass(frozen=True)
+class CvSmootherParams:
+    """The windowed constant-velocity smoother of the fused series and the bone-length
+    projection (kinlog default; :mod:`kinlog.stages.fuse.smoother`, docs/fuse.md).
+
+    Per joint class (trunk: spine, neck, head, hips; arm: shoulders, elbows; hand: wrists,
+    hands, hand tips, thumbs; knee; foot: ankles, feet) a white-acceleration spectral density
+    ``q_*`` (m^2/s^3) and the fused estimate's per-axis noise variance ``r_*`` (m^2); only
+    ``q dt^3 / r`` matters. The ``r_*`` defaults are the medians of kinlog's own fused-variance
+    estimates (sum_i W_i^2 sigma_i^2 / 3) on the simulator's default rig; the ``q_*`` were chosen
+    by RMSE over seeds 0-7 (gait: knees and feet accelerate hardest, at heel strike and toe-off).
+
+    Attributes:
+        half_window: H; the smoother uses frames t-H..t+H and the streaming output is H frames
+            late (10 = 0.33 s at 30 Hz; the RTS kernel has decayed to < 1 % by then).
+        rate_hz: nominal frame rate (the model is in frames; the aligned timeline is the
+            reference sensor's, whose frames are regular).
+        bones: project the smoothed skeleton onto constant bone lengths.
+        bone_window_frames: causal window of the bone-length means (frames).
+        bone_min_samples: a bone needs this many frames in its window before it is projected.
+        bone_iterations: sweeps of the projection (3 converges to < 0.1 mm on the simulator).
+    """
+
+    half_window: int = 10
+    rate_hz: float = 30.0
+    q_trunk: float = 2.0
+    q_arm: float = 1.0
+    q_hand: float = 0.5
+    q_knee: float = 4.0
+    q_foot: float = 4.0
+    r_trunk: float = 3.1e-5
+    r_arm: float = 1.04e-4
+    r_hand: float = 2.82e-4
+    r_knee: float = 2.2e-4
+    r_foot: float = 1.31e-4
+    bones: bool = True
+    bone_window_frames: int = 300
+    bone_min_samples: int = 10
+    bone_iterations: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.half_window <= 30:
+            msg = f"fuse parameter kinlog.cv.half_window must be in 0..30, got {self.half_window!r}"
+            raise ParameterError(msg)
+        for name in ("rate_hz", "q_trunk", "q_arm", "q_hand", "q_knee", "q_foot",
+                     "r_trunk", "r_arm", "r_hand", "r_knee", "r_foot"):
+            _positive(f"kinlog.cv.{name}", float(getattr(self, name)))
+        for name, lo in (("bone_window_frames", 1), ("bone_min_samples", 1), ("bone_iterations", 0)):
+            if getattr(self, name) < lo:
+                msg = f"fuse parameter kinlog.cv.{name} must be >= {lo}, got {getattr(self, name)!r}"
+                raise ParameterError(msg)
+
+    def q(self) -> tuple[float, ...]:
+        """q per class, in the order of :data:`kinlog.stages.fuse.smoother.CLASSES`."""
+        return (self.q_trunk, self.q_arm, self.q_hand, self.q_knee, self.q_foot)
+
+    def r(self) -> tuple[float, ...]:
+        """r per class, same order."""
+        return (self.r_trunk, self.r_arm, self.r_hand, self.r_knee, self.r_foot)
+
+
+SMOOTHERS = ("cv", "savgol", "none")
+
+
+@dataclass(frozen=True)
 class KinlogParams:
     """kinlog's default estimator: per-joint noise variances from pairwise differences between
-    sensors, in a sliding window, solved by least squares, inflated for inferred joints.
+    sensors, in a sliding window, solved by least squares (optionally inflated for inferred
+    joints), then a fixed-lag state-space smoother and a bone-length projection (``cv``).
 
     Attributes:
         window_frames: window length in frames (300 = 10 s at 30 Hz, about ten gait cycles). On
             the simulator 15 frames (following noise within a gait cycle) was measurably worse,
             90 slightly worse, 900 no better (docs/fuse.md); the window still follows a sensor
             whose view of the subject changes over a session.
-        centered: batch form uses a centred (non-causal) window; the streaming form always uses
-            the causal window ending at the current frame (set False to get that in batch too).
+        centered: False (default): the window ends at the frame (causal), so the streaming
+            form gives the batch result. True: a centred window in the batch form (0.7-0.8 %
+            lower RMSE on the simulator, from the first 150 frames) with no streaming
+            equivalent; the streaming form always uses the causal window.
         min_pair_samples: a sensor pair needs at least this many joint samples in the window for
             its difference variance to enter the least-squares solve.
+        update_every: with the causal window, the variances are re-estimated every frame
+            while the window fills (the first ``window_frames``, rounded down to whole blocks)
+            and every this many frames after it (10 = 0.33 s; the frames in between use the
+            last estimate). Against a 10 s window this changes the RMSE by < 0.1 % and saves
+            most of the solve (batch and streaming alike, so they stay equal). 1 = every frame.
         prior_var_m2: prior variance (m^2, 3-D, i.e. summed over axes) for a sensor whose variance
             the pairs cannot identify (two sensors; a sensor without partners in the window). It
             enters the solve as a weak ridge term of weight ``prior_weight``.
@@ -118,19 +190,29 @@ class KinlogParams:
             simulator it made the error worse (docs/fuse.md).
         smooth_order: polynomial order of that fit (2 = quadratic).
         smooth_causal: apply the fit in the causal variant too (window ending at the frame).
+        smoother: what follows the weighted fusion: ``"cv"`` (default) the windowed
+            constant-velocity state-space smoother and the bone-length projection
+            (``cv``), ``"savgol"`` the fit above (``smooth_*``), ``"none"``.
+        cv: CvSmootherParams.
     """
 
     window_frames: int = 300
-    centered: bool = True
+    centered: bool = False
     min_pair_samples: int = 8
+    update_every: int = 10
     prior_var_m2: float = 3e-4
     prior_weight: float = 1e-3
     state_weights: bool = False
     smooth_frames: int = 9
     smooth_order: int = 2
     smooth_causal: bool = False
+    smoother: str = "cv"
+    cv: CvSmootherParams = field(default_factory=CvSmootherParams)
 
     def __post_init__(self) -> None:
+        if self.smoother not in SMOOTHERS:
+            msg = f"fuse parameter kinlog.smoother must be one of {', '.join(SMOOTHERS)}; got {self.smoother!r}"
+            raise ParameterError(msg)
         if self.smooth_frames < 0 or self.smooth_frames > 61 or (self.smooth_frames > 1 and self.centered and self.smooth_frames % 2 == 0):
             msg = f"fuse parameter kinlog.smooth_frames must be 0, 1 or an odd number in 3..61, got {self.smooth_frames!r}"
             raise ParameterError(msg)
@@ -140,6 +222,9 @@ class KinlogParams:
             raise ParameterError(msg)
         if self.window_frames < 2:
             msg = f"fuse parameter kinlog.window_frames must be >= 2, got {self.window_frames!r}"
+            raise ParameterError(msg)
+        if self.update_every < 1:
+            msg = f"fuse parameter kinlog.update_every must be >= 1, got {self.update_every!r}"
             raise ParameterError(msg)
         if self.min_pair_samples < 2:
             msg = f"fuse parameter kinlog.min_pair_samples must be >= 2, got {self.min_pair_samples!r}"

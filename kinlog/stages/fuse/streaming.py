@@ -1,12 +1,15 @@
 """Streaming fusion: one frame in, one fused frame out (live use).
 
-Every method is causal here. For ``single``, ``average``, ``confidence``, ``awf-paper`` and
-``kalman`` the batch form is causal too and the two agree to rounding (tested to 1e-12).
-The default ``kinlog`` batch form uses centred windows (the variance window and the smoothing
-fit); its streaming form is the causal variant: the variance window ends at the pushed frame
-and the smoothing fit is skipped (evaluated at the end of a causal window it extrapolates and
-made the error worse on the simulator) unless ``smooth_causal``. It is identical to the batch
-form with ``KinlogParams(centered=False)`` (docs/fuse.md has the figures of both).
+The per-frame estimators are causal: for every method the weights of frame k use frames <= k
+only (for ``kinlog`` the variance window ends at the pushed frame, ``KinlogParams.centered =
+False``, the default). kinlog's default smoother (``smoother = "cv"``) is a fixed-lag smoother:
+the output for frame k needs the fused frames up to k + H, so ``push`` returns the fused frame
+of H frames earlier (``None`` while the first H frames are in), and ``flush`` returns the last
+H at the end of a session. The result equals the batch form's to rounding (tested to 1e-9):
+the same kernels on the same samples, the same causal bone-length window.
+
+With ``smoother = "savgol"`` the old behaviour stays: the fit is skipped unless
+``smooth_causal`` (then a causal fit), and the default batch form is centred (docs/fuse.md).
 
 The running sums are the same sequential additions ``np.cumsum`` performs in the batch form, so
 the window sums, and hence the variances, match it.
@@ -20,9 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinlog.errors import ParameterError
+from kinlog.joints import JOINT_SETS, JointSet
 from kinlog.stages.fuse import methods as m
+from kinlog.stages.fuse import smoother as sm
 from kinlog.stages.fuse.consensus import cross_view_check
-from kinlog.stages.fuse.core import fused_state, uses_consensus
+from kinlog.stages.fuse.core import cv_setup, fused_state, uses_consensus
 from kinlog.stages.fuse.params import FuseParams
 
 
@@ -38,6 +43,8 @@ class FusedFrame:
         variances: float64 (n_sensors, n_joints), m^2, NaN where not estimated.
         n_sensors: uint8 (n_joints,).
         cross_view: bool (n_sensors, n_joints), rejected by the cross-view check.
+        index: the frame's index in the stream (0 = first pushed frame); with kinlog's fixed-lag
+            smoother it is H behind the frame just pushed.
     """
 
     positions: np.ndarray
@@ -47,6 +54,7 @@ class FusedFrame:
     variances: np.ndarray
     n_sensors: np.ndarray
     cross_view: np.ndarray
+    index: int = -1
 
 
 class StreamingFuser:
@@ -56,13 +64,20 @@ class StreamingFuser:
         params: FuseParams.
         sensors: sensor names in the order of the pushed arrays' first axis.
         n_joints: joints per frame.
+        reference: the reference sensor (``single`` without ``params.sensor``).
+        joint_set: the joints' names and bones (kinlog's smoother: joint classes and bones;
+            default: the known joint set with ``n_joints`` joints, else one class, no bones).
+
+    Attributes:
+        lag: frames between a pushed frame and the frame ``push`` returns (H for kinlog's
+            default smoother, else 0).
 
     Raises:
         ParameterError: ``single`` with a sensor not in ``sensors``, or no sensors.
     """
 
     def __init__(self, params: FuseParams, sensors: tuple[str, ...] | list[str], n_joints: int,
-                 reference: str = "") -> None:
+                 reference: str = "", joint_set: JointSet | None = None) -> None:
         self.params = params
         self.sensors = tuple(sensors)
         if not self.sensors:
@@ -87,13 +102,35 @@ class StreamingFuser:
         self._rij = np.zeros((npairs, j))
         # kinlog cumulative pair moments and the ring of past cumulative values
         w = params.kinlog.window_frames
+        if params.kinlog.update_every > 1:
+            w = m.block_windows(params.kinlog)[1]  # the ring holds block sums
         self._csum = np.zeros((5, npairs, j))
+        self._bcsum = self._csum
+        self._bacc = self._csum
+        self._var_block = np.full((s, j), np.nan)
         self._ring: deque[np.ndarray] = deque(maxlen=w + 1)
         self._ring.append(self._csum)
         self._kalman = m.KalmanState(j, params.kalman)
         sw = max(params.kinlog.smooth_frames, 1)
         self._smooth_pos: deque[np.ndarray] = deque(maxlen=sw)
         self._smooth_valid: deque[np.ndarray] = deque(maxlen=sw)
+        self.lag = 0
+        self._cv = None
+        if params.method == "kinlog" and params.kinlog.smoother == "cv":
+            js = joint_set or next((v for v in JOINT_SETS.values() if len(v.joints) == j), None)
+            self._cv = cv_setup(js, params.kinlog.cv, j)
+            self.lag = self._cv.half
+            n = 2 * self.lag + 1
+            # the window as arrays, oldest first: positions zero where invalid, validity code
+            self._buf_xz = np.zeros((n, j, 3))
+            self._buf_pos: deque[np.ndarray] = deque([np.full((j, 3), np.nan)] * (2 * self.lag), maxlen=n)
+            self._buf_ok: deque[np.ndarray] = deque([np.zeros(j, bool)] * (2 * self.lag), maxlen=n)
+            self._buf_var: deque[np.ndarray] = deque([np.ones(j)] * (2 * self.lag), maxlen=n)
+            self._buf_frames: deque[FusedFrame | None] = deque([None] * (2 * self.lag), maxlen=n)
+            self._code = np.zeros(j, dtype=np.int64)
+            nb = self._cv.bones.shape[0]
+            self._bsum = np.zeros((2, nb))
+            self._bring: deque[np.ndarray] = deque([self._bsum], maxlen=params.kinlog.cv.bone_window_frames + 1)
 
     def push(self, frame_positions: np.ndarray, valid: np.ndarray, state: np.ndarray,
              t_ns: int | None = None) -> FusedFrame:
@@ -143,8 +180,54 @@ class StreamingFuser:
             var = np.where(v, 3 * p.kalman.meas_var_m2, np.nan)
         ok = n > 0
         fused[~ok] = np.nan
-        return FusedFrame(positions=fused, valid=ok, state=fused_state(state, w, ambiguous), weights=w,
-                          variances=var, n_sensors=n, cross_view=rejected)
+        fr = FusedFrame(positions=fused, valid=ok, state=fused_state(state, w, ambiguous), weights=w,
+                        variances=var, n_sensors=n, cross_view=rejected, index=self.n_frames - 1)
+        if self._cv is None:
+            return fr
+        fvar = sm.fused_variance(w[None], var[None], self._cv.classes, self._cv.r)[0]
+        return self._lagged(fused, ok, fvar, fr)
+
+    def flush(self) -> list[FusedFrame]:
+        """End of the stream: the frames still held back by the fixed-lag smoother (oldest first)."""
+        out = []
+        if self._cv is None:
+            return out
+        j = self.n_joints
+        for _ in range(self.lag):
+            fr = self._lagged(np.full((j, 3), np.nan), np.zeros(j, bool), np.ones(j), None)
+            if fr is not None:
+                out.append(fr)
+        return out
+
+    def _lagged(self, fused: np.ndarray, ok: np.ndarray, fvar: np.ndarray,
+                fr: FusedFrame | None) -> FusedFrame | None:
+        """Append a frame to the smoother's window and return the smoothed centre frame."""
+        cs = self._cv
+        n = 2 * cs.half + 1
+        self._buf_pos.append(fused)
+        self._buf_ok.append(ok)
+        self._buf_var.append(fvar)
+        self._buf_frames.append(fr)
+        self._buf_xz[:-1] = self._buf_xz[1:]
+        self._buf_xz[-1] = np.where(ok[:, None], fused, 0.0)
+        self._code = (self._code >> 1) | (ok.astype(np.int64) << (n - 1))
+        centre = self._buf_frames[cs.half]
+        if centre is None:
+            return None
+        ok_c = self._buf_ok[cs.half]
+        pos = sm.smooth_cv_centre(self._buf_xz, self._code, self._buf_pos[cs.half], ok_c, cs.kernels,
+                                  cs.lam, cs.half)
+        if cs.bones.shape[0] and cs.p.bone_iterations:
+            ln, bok = sm.bone_lengths(pos, ok_c, cs.bones)
+            self._bsum = self._bsum + np.stack([bok.astype(np.float64), ln])
+            self._bring.append(self._bsum)
+            target = sm.bone_targets(self._bsum, self._bring[0], cs.p.bone_min_samples)
+            pos = sm.project_bones_frame(pos, ok_c, self._buf_var[cs.half], target, cs.plan,
+                                         cs.p.bone_iterations)
+        pos[~ok_c] = np.nan
+        return FusedFrame(positions=pos, valid=centre.valid, state=centre.state, weights=centre.weights,
+                          variances=centre.variances, n_sensors=centre.n_sensors,
+                          cross_view=centre.cross_view, index=centre.index)
 
     def _awf(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s, j = v.shape
@@ -178,10 +261,31 @@ class StreamingFuser:
 
     def _kinlog(self, x: np.ndarray, v: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
-        self._csum = self._csum + m.pair_moments(x, v)
-        self._ring.append(self._csum)
-        pv, c = m.pair_variances(self._csum - self._ring[0], p.kinlog.min_pair_samples)
-        var = m.solve_pairs(pv[None], c[None], v.shape[0], p.kinlog)[0]
+        d = p.kinlog.update_every
+        if d > 1:
+            # the batch form's schedule: every frame while the window fills, then per block
+            _, wb = m.block_windows(p.kinlog)
+            t = self.n_frames - 1
+            mom = m.pair_moments(x, v)
+            s = v.shape[0]
+            if t < wb * d:
+                self._csum = self._csum + mom
+                pv, c = m.pair_variances(self._csum, p.kinlog.min_pair_samples)
+                self._var_block = m.solve_pairs(pv[None], c[None], s, p.kinlog)[0]
+            k = t % d
+            self._bacc = mom if k == 0 else self._bacc + mom
+            if k == d - 1:
+                self._bcsum = self._bcsum + self._bacc
+                self._ring.append(self._bcsum)
+                if t >= wb * d:
+                    pv, c = m.pair_variances(self._bcsum - self._ring[0], p.kinlog.min_pair_samples)
+                    self._var_block = m.solve_pairs(pv[None], c[None], s, p.kinlog)[0]
+            var = self._var_block.copy()
+        else:
+            self._csum = self._csum + m.pair_moments(x, v)
+            self._ring.append(self._csum)
+            pv, c = m.pair_variances(self._csum - self._ring[0], p.kinlog.min_pair_samples)
+            var = m.solve_pairs(pv[None], c[None], v.shape[0], p.kinlog)[0]
         var, nf = m._floor(var, v, p.var_floor_m2)
         self.n_floored += nf
         eff, w = m.kinlog_raw_weights(var, state, p)

@@ -1,0 +1,337 @@
+"""kinlog's post-fusion steps: a windowed constant-velocity state-space smoother of the fused
+series and a projection onto constant bone lengths.
+
+Shapes: ``pos`` float64 (f, j, 3) metres, ``valid`` bool (f, j); frame offsets are in frames.
+
+Smoother. Per joint and axis the fused position follows a constant-velocity model driven by
+white acceleration of spectral density ``q`` (m^2/s^3), observed with white noise of variance
+``r`` (m^2 per axis). The estimate at frame t is the exact Kalman (RTS) smoother of that model
+over the window t-H..t+H with a diffuse prior, using only the valid samples of the window:
+
+    minimise   sum_u |s_{u+1} - F s_u|^2_{(lam Qb)^-1} + sum_{u valid} (y_u - p_u)^2
+    F = [[1, 1], [0, 1]], Qb = [[1/3, 1/2], [1/2, 1]] (frame units), lam = q dt^3 / r
+
+which is linear in the samples: ``p_t = sum_u k_u y_{t+u}`` with a kernel that depends only on
+``lam`` and on which samples are valid. A full window uses one kernel per joint class (a
+convolution); a window cut by a gap or the session edge gets the kernel of its own validity
+pattern (one small solve per distinct pattern). The streaming form applies the same kernels to
+the last 2H+1 fused frames, so it equals the batch form with an output delay of H frames.
+
+Gap bound: nothing is filled. A joint-frame without a fused value stays missing; a sample more
+than H frames away never influences a frame; a valid frame whose window holds fewer than two
+valid samples (the model's velocity is then undetermined) keeps its fused value.
+
+Bone lengths. Bones are rigid, so each bone's length is estimated per frame as the mean of the
+smoothed series' bone lengths over a causal window of ``bone_window`` frames (>= ``min_samples``
+of them), and the smoothed skeleton is projected onto those lengths: for each bone the length
+error is removed along the bone, split between its two joints in proportion to their variances
+(the stiffer, better-known joint moves less); ``iterations`` sweeps over the bones, grouped so
+that no two bones of a group share a joint (each group is one vectorised step).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from scipy.ndimage import correlate1d
+
+from kinlog.stages.fuse.methods import window_sums
+from kinlog.stages.fuse.params import CvSmootherParams
+
+CLASSES = ("trunk", "arm", "hand", "knee", "foot")
+
+
+def joint_class(name: str) -> int:
+    """Index in :data:`CLASSES` of a joint name (Kinect v2 CamelCase or Azure UPPER_CASE)."""
+    n = name.lower().replace("_", "")
+    if any(k in n for k in ("hand", "thumb", "wrist")):
+        return 2
+    if any(k in n for k in ("ankle", "foot")):
+        return 4
+    if "knee" in n:
+        return 3
+    if "elbow" in n or (n.startswith("shoulder")):
+        return 1
+    return 0
+
+
+def joint_classes(names: tuple[str, ...] | list[str]) -> np.ndarray:
+    """intp (j,) class index of every joint."""
+    return np.array([joint_class(n) for n in names], dtype=np.intp)
+
+
+# -- the windowed constant-velocity smoother ---------------------------------------------------
+
+@lru_cache(maxsize=64)
+def _process_normal(n: int, lam: float) -> np.ndarray:
+    """(2n, 2n) normal matrix of the process terms (state order p_0, v_0, p_1, v_1, ...)."""
+    f = np.array([[1.0, 1.0], [0.0, 1.0]])
+    qi = np.linalg.inv(lam * np.array([[1.0 / 3.0, 0.5], [0.5, 1.0]]))
+    blk = np.hstack([-f, np.eye(2)])  # residual s_{u+1} - F s_u on (s_u, s_{u+1})
+    local = blk.T @ qi @ blk  # (4, 4)
+    out = np.zeros((2 * n, 2 * n))
+    for u in range(n - 1):
+        out[2 * u:2 * u + 4, 2 * u:2 * u + 4] += local
+    out.setflags(write=False)
+    return out
+
+
+def cv_kernels(codes: np.ndarray, n: int, lam: float) -> np.ndarray:
+    """Smoothing kernels at the window centre for validity patterns.
+
+    Args:
+        codes: int64 (m,) bit u = sample at offset ``u - n // 2`` is valid (each with >= 2 bits).
+        n: window length (odd). lam: ``q dt^3 / r``.
+
+    Returns:
+        float64 (m, n): ``p_centre = sum_u kernel_u y_u``, zero at invalid offsets.
+    """
+    bits = ((np.asarray(codes, dtype=np.int64)[:, None] >> np.arange(n)) & 1).astype(np.float64)
+    nm = np.broadcast_to(_process_normal(n, float(lam)), (bits.shape[0], 2 * n, 2 * n)).copy()
+    idx = 2 * np.arange(n)
+    nm[:, idx, idx] += bits
+    e = np.zeros((bits.shape[0], 2 * n, 1))
+    e[:, 2 * (n // 2), 0] = 1.0
+    col = np.linalg.solve(nm, e)[:, :, 0]  # N symmetric: its centre row = this column
+    return col[:, idx] * bits
+
+
+@lru_cache(maxsize=64)
+def full_kernel(n: int, lam: float) -> np.ndarray:
+    """The kernel of a window with every sample valid (read-only)."""
+    k = cv_kernels(np.array([(1 << n) - 1]), n, lam)[0]
+    k.setflags(write=False)
+    return k
+
+
+@lru_cache(maxsize=8192)
+def _cached_kernel(code: int, n: int, lam: float) -> np.ndarray:
+    return cv_kernels(np.array([code]), n, lam)[0]
+
+
+def lam_per_joint(classes: np.ndarray, q: np.ndarray, r: np.ndarray, dt: float) -> np.ndarray:
+    """``q dt^3 / r`` per joint from per-class q (m^2/s^3) and r (m^2)."""
+    return (np.asarray(q, float) * dt**3 / np.asarray(r, float))[classes]
+
+
+def smooth_cv(pos: np.ndarray, valid: np.ndarray, lam: np.ndarray, half: int) -> np.ndarray:
+    """The windowed CV smoother of the module docstring. pos (f, j, 3), valid (f, j),
+    lam (j,) -> (f, j, 3); NaN stays NaN, nothing is filled."""
+    if half <= 0:
+        return pos
+    n = 2 * half + 1
+    f = pos.shape[0]
+    xz = np.where(valid[..., None], pos, 0.0)
+    lams = np.unique(lam)
+    out = pos.copy()
+    # frames whose whole window is valid: a convolution (invalid count in the window == 0)
+    bad = np.concatenate([np.zeros((1, valid.shape[1]), np.int64), np.cumsum(~valid, axis=0, dtype=np.int64)])
+    full = np.zeros(valid.shape, bool)
+    if f >= n:
+        full[half:f - half] = valid[half:f - half] & (bad[n:] - bad[:f - n + 1] == 0)
+        conv = np.empty(pos.shape)
+        cls = np.searchsorted(lams, lam)
+        for i in range(lams.size):  # one convolution per joint class (C speed)
+            idx = np.nonzero(cls == i)[0]
+            conv[:, idx] = correlate1d(xz[:, idx], full_kernel(n, float(lams[i])), axis=0, mode="constant")
+        np.copyto(out, conv, where=full[..., None])
+    part = valid & ~full
+    if part.any():
+        tt, jj = np.nonzero(part)
+        offs = np.arange(-half, half + 1)
+        src = tt[:, None] + offs[None, :]
+        inside = (src >= 0) & (src < f)
+        bits = valid[np.clip(src, 0, f - 1), jj[:, None]] & inside  # (m, n)
+        keep = bits.sum(axis=1) >= 2
+        tt, jj, bits, src = tt[keep], jj[keep], bits[keep], src[keep]
+        if tt.size:
+            cc = (bits.astype(np.int64) << np.arange(n)).sum(axis=1)
+            li = np.searchsorted(lams, lam[jj])
+            key = cc * lams.size + li
+            uniq, inv = np.unique(key, return_inverse=True)
+            kern = np.stack([_cached_kernel(int(k // lams.size), n, float(lams[k % lams.size])) for k in uniq])
+            kern = kern[inv.reshape(-1)]  # (m, n), 0 at invalid offsets
+            vals = xz[np.clip(src, 0, f - 1), jj[:, None]]  # (m, n, 3)
+            out[tt, jj] = np.einsum("mw,mwc->mc", kern, vals)
+    return out
+
+
+def smooth_cv_centre(xz_buf: np.ndarray, code: np.ndarray, centre: np.ndarray, ok: np.ndarray,
+                     kernels: np.ndarray, lam: np.ndarray, half: int) -> np.ndarray:
+    """Streaming form: the smoothed centre frame of the last 2H+1 fused frames, with the same
+    kernels as :func:`smooth_cv`.
+
+    Args:
+        xz_buf: (2H+1, j, 3) the frames, oldest first, zero where invalid (frames before the
+            session start are invalid). code: int64 (j,) bit i = frame i of the buffer valid.
+        centre: (j, 3) the centre frame as fused; ok: (j,) its validity.
+        kernels: (j, 2H+1) full-window kernels (:attr:`CvSetup.kernels`); lam: (j,).
+
+    Returns:
+        (j, 3), the input value where the frame is invalid or its window has < 2 samples.
+    """
+    n = 2 * half + 1
+    out = centre.copy()
+    full = ok & (code == (1 << n) - 1)
+    acc = np.einsum("njc,jn->jc", xz_buf, kernels)
+    np.copyto(out, acc, where=full[:, None])
+    for jj in np.nonzero(ok & ~full)[0]:
+        c = int(code[jj])
+        if c.bit_count() >= 2:
+            out[jj] = np.einsum("w,wc->c", _cached_kernel(c, n, float(lam[jj])), xz_buf[:, jj])
+    return out
+
+
+# -- projection onto constant bone lengths --------------------------------------------------------
+
+def bone_groups(bones: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Bone indices grouped so that no two bones of a group share a joint (greedy colouring)."""
+    groups: list[list[int]] = []
+    used: list[set[int]] = []
+    for b, (pa, ch) in enumerate(np.asarray(bones)):
+        for g, u in zip(groups, used):
+            if pa not in u and ch not in u:
+                g.append(b)
+                u.update((int(pa), int(ch)))
+                break
+        else:
+            groups.append([b])
+            used.append({int(pa), int(ch)})
+    return tuple(np.array(g, dtype=np.intp) for g in groups)
+
+
+def bone_lengths(pos: np.ndarray, valid: np.ndarray, bones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame bone lengths (f, b) (0 where not both joints valid) and their valid flag."""
+    ok = valid[..., bones[:, 0]] & valid[..., bones[:, 1]]
+    d = pos[..., bones[:, 1], :] - pos[..., bones[:, 0], :]
+    ln = np.sqrt(np.einsum("...k,...k->...", d, d))
+    return np.where(ok, ln, 0.0), ok
+
+
+def project_bones(pos: np.ndarray, valid: np.ndarray, var: np.ndarray, length: np.ndarray,
+                  bones: np.ndarray, groups: tuple[np.ndarray, ...], iterations: int) -> np.ndarray:
+    """Move joints so that each bone has its target length (module docstring).
+
+    Args:
+        pos (f, j, 3); valid (f, j); var (f, j) positive variances (weights 1/var);
+        length (f, b) target lengths, NaN = no target (that bone is left alone that frame).
+
+    Returns:
+        (f, j, 3); invalid joints untouched.
+    """
+    if iterations <= 0 or bones.shape[0] == 0:
+        return pos
+    xt = np.ascontiguousarray(np.moveaxis(np.where(valid[..., None], pos, 0.0), 0, -1))  # (j, 3, f)
+    vt = np.ascontiguousarray(valid.T)
+    wt = np.ascontiguousarray(var.T)
+    lt = np.ascontiguousarray(length.T)  # (b, f)
+    pre = []
+    for g in groups:
+        pa, ch = bones[g, 0], bones[g, 1]
+        tgt = lt[g]
+        ok = vt[pa] & vt[ch] & np.isfinite(tgt)
+        va, vc = wt[pa], wt[ch]
+        tot = va + vc
+        pre.append((pa, ch, np.where(ok, tgt, 0.0), ok, va / tot, vc / tot))
+    for _ in range(iterations):
+        for pa, ch, tgt, ok, fa, fc in pre:
+            d = xt[ch] - xt[pa]  # (g, 3, f)
+            ln = np.sqrt(np.einsum("gkf,gkf->gf", d, d))
+            good = ok & (ln > 1e-9)
+            scale = np.where(good, (ln - tgt) / np.where(good, ln, 1.0), 0.0)
+            d *= scale[:, None, :]
+            xt[pa] += fa[:, None, :] * d
+            xt[ch] -= fc[:, None, :] * d
+    out = np.moveaxis(xt, -1, 0)
+    return np.where(valid[..., None], out, pos)
+
+
+def project_bones_frame(pos: np.ndarray, valid: np.ndarray, var: np.ndarray, length: np.ndarray,
+                        plan: list[tuple[int, int, int]], iterations: int) -> np.ndarray:
+    """:func:`project_bones` for one frame (j, 3), in plain floats: the same steps in the same
+    order (the bones of a group share no joint, so one after the other is the group's step),
+    without the per-call cost of ~150 small numpy operations (streaming)."""
+    x = pos.tolist()
+    ok = valid.tolist()
+    w = var.tolist()
+    tg = length.tolist()
+    active = []
+    for b, pa, ch in plan:
+        t = tg[b]
+        if ok[pa] and ok[ch] and math.isfinite(t):
+            tot = w[pa] + w[ch]
+            active.append((x[pa], x[ch], t, w[pa] / tot, w[ch] / tot))
+    for _ in range(iterations):
+        for xa, xc, t, fa, fc in active:
+            dx, dy, dz = xc[0] - xa[0], xc[1] - xa[1], xc[2] - xa[2]
+            ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if ln > 1e-9:
+                sc = (ln - t) / ln
+                dx, dy, dz = sc * dx, sc * dy, sc * dz
+                xa[0] += fa * dx
+                xa[1] += fa * dy
+                xa[2] += fa * dz
+                xc[0] -= fc * dx
+                xc[1] -= fc * dy
+                xc[2] -= fc * dz
+    out = np.array(x, dtype=np.float64)
+    return np.where(valid[:, None], out, pos)
+
+
+# -- the whole post-fusion step, batch and streaming ---------------------------------------------
+
+def fused_variance(w: np.ndarray, var: np.ndarray, classes: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Per-axis variance (f, j) of the weighted mean: sum_i W_i^2 sigma_i^2 / 3 (sigma_i^2 3-D);
+    the class's ``r`` where the variances are unknown."""
+    with np.errstate(invalid="ignore"):
+        fv = np.sum(np.where(w > 0, w * w * np.where(np.isfinite(var), var, np.nan), 0.0), axis=-2) / 3.0
+    fallback = np.broadcast_to(np.asarray(r, float)[classes], fv.shape)
+    return np.where(np.isfinite(fv) & (fv > 0), fv, fallback)
+
+
+def bone_targets(csum_hi: np.ndarray, csum_lo: np.ndarray, min_samples: int) -> np.ndarray:
+    """Mean bone length from window sums (fields [count, sum], ...); NaN below ``min_samples``."""
+    cnt = csum_hi[..., 0, :] - csum_lo[..., 0, :]
+    tot = csum_hi[..., 1, :] - csum_lo[..., 1, :]
+    ok = cnt >= min_samples
+    return np.where(ok, tot / np.where(ok, cnt, 1.0), np.nan)
+
+
+class CvSetup:
+    """What the smoother needs for one joint set and parameter set (built once).
+
+    Attributes: ``classes`` (j,) class index, ``r`` (5,) per-class r, ``lam`` (j,) q dt^3 / r,
+    ``half`` H, ``bones`` (b, 2) joint indices (empty when the projection is off), ``groups``.
+    """
+
+    def __init__(self, names: tuple[str, ...], bones: np.ndarray, p: CvSmootherParams) -> None:
+        self.p = p
+        self.classes = joint_classes(names)
+        self.r = np.asarray(p.r(), float)
+        self.lam = lam_per_joint(self.classes, np.asarray(p.q(), float), self.r, 1.0 / p.rate_hz)
+        self.half = int(p.half_window)
+        self.bones = np.asarray(bones, dtype=np.intp).reshape(-1, 2) if p.bones else np.zeros((0, 2), np.intp)
+        self.groups = bone_groups(self.bones)
+        n = 2 * self.half + 1
+        lams = np.unique(self.lam)
+        # the full-window kernel of every joint (j, n), for the streaming form
+        self.kernels = np.stack([full_kernel(n, float(v)) for v in lams])[np.searchsorted(lams, self.lam)]
+        # the projection's bones in group order, for one frame at a time
+        self.plan = [(int(b), int(self.bones[b, 0]), int(self.bones[b, 1])) for g in self.groups for b in g]
+
+
+def apply_cv(fused: np.ndarray, ok: np.ndarray, fvar: np.ndarray, cs: CvSetup) -> np.ndarray:
+    """Batch: smooth (f, j, 3) and project onto the causal-window mean bone lengths."""
+    out = smooth_cv(fused, ok, cs.lam, cs.half)
+    if cs.bones.shape[0] == 0 or cs.p.bone_iterations == 0:
+        return out
+    ln, bok = bone_lengths(out, ok, cs.bones)
+    mom = np.stack([bok.astype(np.float64), ln], axis=1)  # (f, 2, b)
+    # np.cumsum accumulates sequentially, as the streaming form adds frame by frame
+    csum = np.concatenate([np.zeros((1, *mom.shape[1:])), np.cumsum(mom, axis=0)])
+    win = window_sums(csum, cs.p.bone_window_frames, centered=False)
+    zero = np.zeros_like(win)
+    target = bone_targets(win, zero, cs.p.bone_min_samples)
+    return project_bones(out, ok, fvar, target, cs.bones, cs.groups, cs.p.bone_iterations)
