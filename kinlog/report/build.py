@@ -686,8 +686,16 @@ def meaningless_measures(params: Mapping[str, Any]) -> list[dict[str, str]]:
     for m, p in params.items():
         if p is None or not dataclasses.is_dataclass(p):
             continue
-        flat = _flatten(dataclasses.asdict(p))
-        if any("bone" in k and v not in (False, None, 0) for k, v in flat.items()):
+        d = dataclasses.asdict(p)
+        method = d.get("method")
+        if isinstance(method, str):
+            # a parameter set holds every method's options; only the chosen method's own
+            # (FuseParams.kinlog for "kinlog"; none for "average") shape its output
+            own = d.get(method)
+            top = {k: v for k, v in d.items() if not isinstance(v, dict)}
+            d = {**top, **own} if isinstance(own, dict) else top
+        flat = _flatten(d)
+        if any("bone" in k and v is True for k, v in flat.items()):  # a switch that is on
             out.append({"measure": f"methods.{m}.bone_length_std_m", "method": m,
                         "why": "this method constrains bone lengths, so their spread measures the constraint, "
                                "not the data"})

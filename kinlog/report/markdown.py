@@ -168,6 +168,9 @@ def table_outliers(data: dict[str, Any]) -> Table | None:
     o = data["truth"]["outliers"]
     t.rows.append(["all", c.cell("truth.outliers.precision"), c.cell("truth.outliers.recall"),
                    str(o.get("tp", "-")), str(o.get("fp", "-")), str(o.get("fn", "-"))])
+    t.notes.append("Every joint-frame clean.mcap rejects counts, including all frames of a joint the 1/3 rule made "
+                   "unusable (so precision is lower than the headline figure of docs/clean.md, which scores the "
+                   "per-frame decisions on the joints kept usable); right = truly > 10 cm off; recall over injected gross faults.")
     return c.finish(t)
 
 

@@ -64,3 +64,17 @@ def test_meaningless_flags_bone_constraints():
     out = meaningless_measures({"kinlog": P(), "RO+AF": None})
     assert any(m["measure"] == "methods.kinlog.bone_length_std_m" for m in out)
     assert any("infers an occluded limb" in m["why"] for m in out)
+
+
+def test_meaningless_looks_only_at_the_chosen_methods_options():
+    import dataclasses
+
+    from kinlog.stages.fuse.params import FuseParams
+
+    on = FuseParams(method="kinlog")
+    off = dataclasses.replace(on, kinlog=dataclasses.replace(
+        on.kinlog, cv=dataclasses.replace(on.kinlog.cv, bones=False)))
+    out = meaningless_measures({"kinlog": on, "RO+AF": FuseParams(method="average"),
+                                "RO+AWF": FuseParams(method="awf-paper"), "other": off})
+    flagged = {m["method"] for m in out if m["measure"].startswith("methods.")}
+    assert flagged == {"kinlog"}  # the average and the paper's AWF carry kinlog's options unused
