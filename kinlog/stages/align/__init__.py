@@ -142,8 +142,9 @@ def _resolve_mirrors(rs: dict[str, Skeletons], ref: str, scores: dict[str, float
     fp = params.facing
     js = rs[ref].joint_set
     # which labelling fits better shows at once (residuals differ by the hip width): a short
-    # plain robust fit is enough
-    quick = dataclasses.replace(params.rigid, max_iter=8, joint_offsets=False)
+    # plain robust fit on every k-th frame (at most ~10 000 pairs) is enough
+    quick = dataclasses.replace(params.rigid, max_iter=8, joint_offsets=False,
+                                max_pairs=min(params.rigid.max_pairs, 10_000))
     rel: dict[str, str] = {}
     for s in rs:
         if s == ref:
@@ -295,8 +296,13 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
     leg_swaps = {s: np.zeros(clean[s].n_frames, dtype=bool) for s in sensors}
     legs = np.flatnonzero(js.leg_mirror != np.arange(len(js)))
     rounds = params.facing.leg_swap_rounds if params.facing.detect_leg_swaps and len(sensors) >= 3 else 0
+    dirty: set[str] = set()  # sensors relabelled in the last round
     for rnd in range(rounds + 1):
-        transforms, fits, methods = _fit_all(rs, ref, sensors, params.rigid, given, given_method)
+        # a fit whose two inputs did not change since the last round is the same fit
+        keep = {} if rnd == 0 or ref in dirty else {s: (transforms[s], fits[s], methods[s]) for s in fits
+                                                    if s not in dirty and "-via:" not in methods[s]}
+        transforms, fits, methods = _fit_all(rs, ref, sensors, params.rigid, given, given_method, keep)
+        dirty = set()
         if rnd == rounds:
             break
         # only the legs are compared: transform just those (long sessions: memory)
@@ -319,6 +325,7 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
                 native[s] = relabel(native[s], js.leg_mirror, swap, Correction.LEG_SWAP)
                 leg_swaps[s] ^= swap
                 changed = True
+                dirty.add(s)
         if not changed:
             break
         # the relabels act on the native frames; resampling carries them (drop the previous
@@ -476,7 +483,10 @@ def _num(v: float) -> float | None:
 
 def _fit_all(rs: dict[str, Skeletons], ref: str, sensors: list[str], rp: RigidParams,
              given: dict[str, RigidTransform], given_method: dict[str, str],
+             keep: dict[str, tuple[RigidTransform, RigidFit, str]] | None = None,
              ) -> tuple[dict[str, RigidTransform], dict[str, RigidFit], dict[str, str]]:
+    """Every sensor's transform to the reference; ``keep``: sensor -> (transform, fit, method)
+    of a previous round whose inputs are unchanged (taken as they are)."""
     transforms: dict[str, RigidTransform] = {ref: RigidTransform.identity()}
     methods: dict[str, str] = {ref: "identity"}
     fits: dict[str, RigidFit] = {}
@@ -486,6 +496,9 @@ def _fit_all(rs: dict[str, Skeletons], ref: str, sensors: list[str], rp: RigidPa
         if s in given:
             transforms[s] = given[s]
             methods[s] = given_method[s]
+            continue
+        if keep and s in keep:
+            transforms[s], fits[s], methods[s] = keep[s]
             continue
         try:
             fits[s] = _fit(rs[s], rs[ref].positions, _usable(rs[ref], rp), rp, s)
