@@ -52,6 +52,7 @@ def _mean(res) -> np.ndarray:
 
 def accuracy(seeds: list[int], duration: float, faults: str, passthrough: bool = False) -> dict:
     rot, trans, body, clock, mirror_ok, recall_num, recall_den, false_pos, n_frames = [], [], [], [], [], 0, 0, 0, 0
+    rot_std, pos_std = [], []
     for seed in seeds:
         sim, clean = _session(seed, duration, faults, passthrough)
         tr = sim.truth
@@ -73,6 +74,8 @@ def accuracy(seeds: list[int], duration: float, faults: str, passthrough: bool =
             true = tr.poses[REF].inverse().compose(tr.poses[s])
             rot.append(np.degrees(Rotation.from_matrix(true.rotation.T @ cal.transform.rotation).magnitude()))
             trans.append(np.linalg.norm(true.translation - cal.transform.translation))
+            rot_std.append(cal.extra.get("posterior_rotation_std_deg", float("nan")))
+            pos_std.append(cal.extra.get("position_std_m", float("nan")))
             moved = cal.transform.apply(true.inverse().apply(pts))
             body.append(float(np.sqrt(np.nanmean(np.sum((moved - pts) ** 2, axis=1)))))
             off = (tr.clock_offset_ns[s] - tr.clock_offset_ns[REF]
@@ -82,7 +85,10 @@ def accuracy(seeds: list[int], duration: float, faults: str, passthrough: bool =
             "trans_med": float(np.median(trans)) * 100, "body_max": max(body) * 1000,
             "body_med": float(np.median(body)) * 1000, "clock_max": max(clock), "clock_med": float(np.median(clock)),
             "mirrors_ok": all(mirror_ok), "recall": recall_num / max(recall_den, 1), "n_swaps": recall_den,
-            "false_pos_rate": false_pos / max(n_frames - recall_den, 1)}
+            "false_pos_rate": false_pos / max(n_frames - recall_den, 1),
+            "rot_std_med": float(np.nanmedian(rot_std)), "pos_std_med": float(np.nanmedian(pos_std)) * 100,
+            "rot_z_med": float(np.nanmedian(np.array(rot) / np.array(rot_std))),
+            "pos_z_med": float(np.nanmedian(np.array(trans) / np.array(pos_std)))}
 
 
 def reuse(pairs: list[tuple[int, int]], duration: float, faults: str) -> list[float]:
@@ -148,6 +154,9 @@ def main(quick: bool = False, seeds: list[int] | None = None, duration: float | 
               f"med {a['trans_med']:.1f} cm | body err max {a['body_max']:.1f} / med {a['body_med']:.1f} mm | clock max "
               f"{a['clock_max']:.1f} / med {a['clock_med']:.1f} ms | mirrors {'ok' if a['mirrors_ok'] else 'WRONG'} | "
               f"leg-swap recall {a['recall']:.3f} of {a['n_swaps']} (false+ {a['false_pos_rate'] * 100:.2f}%)")
+        print(f"  {'':28s} the fit's own standard errors: rotation {a['rot_std_med']:.2f} deg, position "
+              f"{a['pos_std_med']:.1f} cm (median); error / std: rotation {a['rot_z_med']:.2f}, position "
+              f"{a['pos_z_med']:.2f} (median; ~1 = honest)")
         rows += [
             {"bench": "align", "case": f"{label}: max rotation error deg", "ratio": a["rot_max"], "target": 0.5,
              "ok": a["rot_max"] <= 0.5},

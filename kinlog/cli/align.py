@@ -15,7 +15,7 @@ from kinlog.cli._params import stage_params
 
 def _table(summary: dict[str, Any]) -> Table:
     t = Table("sensor", "method", "mirrored", "offset ms", "+-", "drift ppm", "dropped", "leg swaps clean/align",
-              "rms mm", title=f"align (reference {summary['reference']})")
+              "rms mm", "rot +- deg", "pos +- cm", title=f"align (reference {summary['reference']})")
 
     def f(v: Any, fmt: str) -> str:
         return "-" if v is None else format(v, fmt)
@@ -23,7 +23,8 @@ def _table(summary: dict[str, Any]) -> Table:
     for s, d in summary["sensors"].items():
         t.add_row(s, d["method"], "yes" if d["mirrored"] else "no", f(d["clock_offset_ms"], ".2f"),
                   f(d["clock_offset_std_ms"], ".2f"), f(d["clock_drift_ppm"], ".1f"), str(d["dropped_frames"]),
-                  f"{d['leg_swaps_clean']}/{d['leg_swaps_align']}", f(d["rms_residual_mm"], ".1f"))
+                  f"{d['leg_swaps_clean']}/{d['leg_swaps_align']}", f(d["rms_residual_mm"], ".1f"),
+                  f(d.get("rotation_std_deg"), ".2f"), f(d.get("position_std_cm"), ".1f"))
     return t
 
 

@@ -192,11 +192,11 @@ def test_irls_rejects_outliers() -> None:
 
 
 def _offset_pairs(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, RigidTransform, np.ndarray]:
-    """20 'joints' whose small motion (~5 cm) is seen exactly, each with a constant 2 cm view bias."""
+    """20 "joints" whose small motion (~8 cm) is seen exactly, each with a constant 2 cm view bias."""
     rng = np.random.default_rng(seed)
     n_joints, n_frames = 20, 300
     means = rng.uniform(-0.4, 0.4, (n_joints, 3)) * np.array([0.6, 2.0, 0.3])
-    motion = rng.normal(0.0, 0.05, (n_frames, n_joints, 3))
+    motion = rng.normal(0.0, 0.08, (n_frames, n_joints, 3))
     src = (means[None] + motion).reshape(-1, 3)
     joint = np.tile(np.arange(n_joints), n_frames)
     truth = RigidTransform(Rotation.from_rotvec([0.2, -0.9, 0.4]).as_matrix(), np.array([1.5, 0.2, 2.3]))
@@ -217,6 +217,30 @@ def test_free_joint_offsets_recover_the_rotation_exactly() -> None:
     assert np.allclose(fit.transform.translation, truth.translation + bias.mean(axis=0), atol=1e-6)
     plain = fit_rigid(src, dst, replace(rp, joint_offsets=False), joint=joint)
     assert rot_err_deg(plain.transform, truth) > 0.5
+
+
+def test_posterior_rotation_std_is_calibrated() -> None:
+    """Joints with random view biases (the prior's size) and white noise: over repeated
+    sessions the rotation errors match the fit's posterior standard error (the noise-only
+    figure is too small here)."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(11)
+    b, sigma = 0.01, 0.01
+    rp = replace(AlignParams().rigid, robust="none", bias_prior_m=b, noise_corr_frames=1.0)
+    ratios, noise_only = [], []
+    for _ in range(40):
+        src, _dst, joint, truth, _bias = _offset_pairs(int(rng.integers(1 << 30)))
+        bias = rng.normal(0.0, b, (20, 3))
+        dst = truth.apply(src) + bias[joint] + rng.normal(0.0, sigma, src.shape)
+        fit = fit_rigid(src, dst, rp, joint=joint)
+        err = rot_err_deg(fit.transform, truth)
+        ratios.append(err / fit.posterior_rotation_std_deg)
+        noise_only.append(err / fit.rotation_std_deg)
+    # |3D error| / worst-axis std: about 1-1.6 for a calibrated std
+    assert 0.6 < float(np.median(ratios)) < 2.0
+    assert float(np.median(noise_only)) > 2.0
+    assert fit.position_std_m > 0
 
 
 def test_joint_offsets_closed_form_is_the_map_minimum() -> None:

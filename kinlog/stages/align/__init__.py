@@ -367,6 +367,8 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
         }
         if fit is not None:
             extra.update({"rotation_std_deg": fit.rotation_std_deg, "sigma_m": fit.sigma_m,
+                          "posterior_rotation_std_deg": fit.posterior_rotation_std_deg,
+                          "position_std_m": fit.position_std_m,
                           "motion_rms_m": float(fit.motion_m[0]),
                           "n_inliers": float(fit.n_inliers), "irls_iterations": float(fit.iterations)})
         calibs[s] = Calibration(
@@ -391,7 +393,8 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
             "valid_joint_frames": int(a.valid.sum()),
             "n_pairs": calibs[s].n_pairs,
             "rms_residual_mm": _num(float(np.sqrt(np.nanmean(resid[s] ** 2))) * 1e3) if s != ref else 0.0,
-            "rotation_std_deg": _num(fit.rotation_std_deg) if fit is not None else None,
+            "rotation_std_deg": _num(fit.posterior_rotation_std_deg) if fit is not None else None,
+            "position_std_cm": _num(fit.position_std_m * 100) if fit is not None else None,
         }
     summary = {
         "reference": ref, "sensors": summ,

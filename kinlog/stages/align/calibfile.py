@@ -161,6 +161,9 @@ def dump_calibration(cals: dict[str, Calibration], reference: str) -> dict[str, 
             "translation": c.transform.translation.tolist(),
             "method": c.method, "n_pairs": int(c.n_pairs), "mirrored": bool(c.mirrored),
             "rms_residual_m": rms,
+            # the fit's own standard errors (informational; absent for given transforms)
+            **{k: float(c.extra[k]) for k in ("posterior_rotation_std_deg", "position_std_m")
+               if c.extra and k in c.extra and np.isfinite(c.extra[k])},
             # clocks belong to a session, not to a rig: informational only
             "session_clock_offset_ns": int(c.clock_offset_ns), "session_clock_drift": float(c.clock_drift),
         }

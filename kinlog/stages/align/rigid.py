@@ -31,7 +31,13 @@ class RigidFit:
         residuals: float64 (n,), |R src_i + t - dst_i|, metres, for every pair.
         weights: float64 (n,), final IRLS weights in [0, 1].
         sigma_m: robust per-coordinate residual scale (median norm / 1.538), metres.
-        rotation_std_deg: predicted standard error of the rotation about its worst axis.
+        rotation_std_deg: the noise-only standard error of the rotation about its worst axis
+            (sigma over the points' spread; the degeneracy gate ``max_rotation_std_deg``).
+        posterior_rotation_std_deg: the MAP fit's rotation standard error about its worst
+            axis with the noise's time correlation and the per-joint view-bias prior: the
+            honest uncertainty of a skeleton-based calibration.
+        position_std_m: standard error of the sensor's position (lever arm x rotation error,
+            plus the joints' mean bias), metres.
         spread_m: float64 (3,), RMS extent of the weighted src points along their principal axes.
         motion_m: float64 (3,), the same for the joints' motion about their own means.
         iterations: IRLS iterations used.
@@ -48,6 +54,8 @@ class RigidFit:
     iterations: int
     n_pairs: int
     n_inliers: int
+    posterior_rotation_std_deg: float = float("nan")
+    position_std_m: float = float("nan")
 
 
 def weighted_procrustes(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> RigidTransform:
@@ -234,4 +242,50 @@ def fit_rigid(src: np.ndarray, dst: np.ndarray, params: RigidParams, *, name: st
                f"{params.max_rotation_std_deg} deg (residual scale {sigma * 100:.1f} cm, spread "
                f"{spread[0]:.2f}/{spread[1]:.2f}/{spread[2]:.2f} m, {n} pairs)")
         raise StageError(msg)
-    return RigidFit(tf, r, w, sigma, rot_std, spread, motion, it, n, int((w > 0.5).sum()))
+    post, pos_std = _posterior_std(src, w, grp, n_groups, shrink, sigma, params, tf)
+    return RigidFit(tf, r, w, sigma, rot_std, spread, motion, it, n, int((w > 0.5).sum()), post, pos_std)
+
+
+def _inertia(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """sum_i w_i (|x_i|^2 I - x_i x_i^T): the Gauss-Newton normal matrix of a small rotation."""
+    xx = (x * w[:, None]).T @ x
+    return np.trace(xx) * np.eye(3) - xx
+
+
+def _posterior_std(src: np.ndarray, w: np.ndarray, grp: np.ndarray | None, n_groups: int, shrink: float,
+                   sigma: float, params: RigidParams, tf: RigidTransform) -> tuple[float, float]:
+    """(rotation std about the worst axis, deg; sensor position std, m) of the MAP fit.
+
+    The fit's cost is sum w |r + d|^2 + shrink sum |d|^2; near the optimum its Hessian in a
+    small rotation theta is H = H_within (each joint's motion about its own mean) + H_between
+    (the joint means, weight lambda_j = W_j shrink / (W_j + shrink)). With per-coordinate
+    noise sigma correlated over ``noise_corr_frames`` = k frames, Cov(theta) = k sigma^2 H^-1:
+    the between part then carries exactly the prior's per-joint bias variance, which is what
+    limits a skeleton-based calibration (a view bias does not average out over time). The
+    sensor's position error adds the rotation error times the lever arm (the distance from
+    the sensor to the subject) and the mean of the joints' biases (bias_prior / sqrt(joints)
+    per coordinate).
+    """
+    k = max(params.noise_corr_frames, 1.0)
+    if grp is None:
+        c = w @ src / w.sum()
+        h = _inertia(src - c, w)
+        bias_c = 0.0
+    else:
+        h = _inertia(_joint_centred(src, grp, w, n_groups), w)
+        ws_j = np.bincount(grp, weights=w, minlength=n_groups)
+        pos = ws_j > 0
+        means = np.stack([np.bincount(grp, weights=w * src[:, a], minlength=n_groups) for a in range(3)], axis=1)
+        means = means[pos] / ws_j[pos, None]
+        lam = ws_j[pos] * shrink / (ws_j[pos] + shrink) if shrink > 0 else np.zeros(int(pos.sum()))
+        if lam.sum() > 0:
+            h = h + _inertia(means - lam @ means / lam.sum(), lam)
+        bias_c = params.bias_prior_m ** 2 / max(int(pos.sum()), 1)
+    try:
+        cov = k * sigma ** 2 * np.linalg.inv(h)
+    except np.linalg.LinAlgError:
+        return float("inf"), float("inf")
+    rot_var = float(np.max(np.linalg.eigvalsh(cov)))
+    lever = float(np.linalg.norm(tf.rotation @ (w @ src / w.sum())))  # sensor -> subject centre, m
+    pos_var = lever ** 2 * rot_var + 3.0 * bias_c + 3.0 * k * sigma ** 2 / max(float(w.sum()), 1.0)
+    return float(np.degrees(np.sqrt(rot_var))), float(np.sqrt(pos_var))
