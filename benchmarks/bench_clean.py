@@ -1,5 +1,7 @@
 """Clean-stage benchmark: speed on a 5-sensor 1500-frame session, and accuracy on simulated
-sessions with truth (several seeds and fault mixes), default vs the paper's configuration.
+sessions with truth (several seeds and fault mixes), default vs the paper's configuration, and
+the default followed by the cross-view pass ("default+cv": a first-pass align's calibrations,
+then ``cross_view_pass``).
 
     python benchmarks/bench_clean.py [--accuracy-only | --speed-only] [--seeds 0 1 2] [--duration 30]
 
@@ -74,9 +76,16 @@ def speed() -> list[dict]:
         _cluster_all(preps, p)
 
     clus = _best(clustering)
+    from kinlog.stages.align import AlignParams, align_session
+    from kinlog.stages.clean import cross_view_pass
+
+    first = clean_session(raws, p)
+    al = align_session({s: r.skeletons for s, r in first.items()}, AlignParams())
+    cv = _best(lambda: cross_view_pass(first, al.calibrations, p.cross_view), repeat=3)
     print(f"whole stage, default params : {stage * 1e3:7.1f} ms  (target <= 250 ms)")
     print(f"whole stage, paper params   : {paper * 1e3:7.1f} ms")
     print(f"stage clustering + rules    : {clus * 1e3:7.1f} ms")
+    print(f"cross-view pass (2nd pass)  : {cv * 1e3:7.1f} ms  (after a first align; separate from the target)")
     print(f"plain batched numpy K-means : {plain * 1e3:7.1f} ms  (125 series, K={k})")
     print(f"ratio clustering / plain    : {clus / plain:7.2f}  (target <= 1.5)")
     print(f"plain K-means, float64 only : {plain64 * 1e3:7.1f} ms  (exact scikit-learn fixed point)")
@@ -86,6 +95,7 @@ def speed() -> list[dict]:
         {"bench": "clean", "case": "whole stage, paper (CPU s)", "seconds": paper, "target": "<= 0.25 s", "ok": paper <= 0.25},
         {"bench": "clean", "case": "clustering + rules / plain batched K-means", "seconds": clus, "ratio": clus / plain,
          "target": "<= 1.5", "ok": clus / plain <= 1.5},
+        {"bench": "clean", "case": "cross-view pass, 5x1500 frames (CPU s)", "seconds": cv},
     ]
     try:
         from sklearn.cluster import KMeans
@@ -200,7 +210,13 @@ MIXES = {
 def accuracy(seeds: list[int], duration: float) -> list[dict]:
     from kinlog.adapters.simulate import FaultConfig, SimConfig, simulate
 
+    from kinlog.errors import StageError
+    from kinlog.stages.align import AlignParams, align_session
+    from kinlog.stages.clean import cross_view_pass
+
     configs = {"default": CleanParams(), "paper": CleanParams.paper()}
+    # the cross-view pass over the default's first pass, with a first-pass align's calibrations
+    derived = {"default+cv": "default"}
     print(f"accuracy, {duration:.0f} s sessions, seeds {seeds}; P = precision over GROSS, R = recall over "
           "injected GROSS (headline); sP/sR strict (GROSS both); 'usable' = joints kept usable, "
           "'all' = unusable joints counted as rejected")
@@ -208,8 +224,9 @@ def accuracy(seeds: list[int], duration: float) -> list[dict]:
           f"{'spikeR':>6s} {'swapP':>6s} {'swapR':>6s}  min over seeds P / R")
     rows = []
     for mix, spec in MIXES.items():
-        acc: dict[str, list[tuple[float, ...]]] = {c: [] for c in configs}
-        kinds: dict[str, dict[str, list[int]]] = {c: {} for c in configs}
+        acc: dict[str, list[tuple[float, ...]]] = {c: [] for c in (*configs, *derived)}
+        kinds: dict[str, dict[str, list[int]]] = {c: {} for c in (*configs, *derived)}
+        cv_cpu: list[float] = []
         for seed in seeds:
             sim = simulate(SimConfig(duration_s=duration, seed=seed, faults=FaultConfig.from_names(spec)))
             displaced = None
@@ -221,8 +238,17 @@ def accuracy(seeds: list[int], duration: float) -> list[dict]:
                 bare = simulate(SimConfig(duration_s=duration, seed=seed,
                                           faults=FaultConfig.from_names("all,-noise,-bias")))
                 displaced = {s: gross_outlier_mask(bare, s) for s in sim.raws}
-            for c, p in configs.items():
-                res = clean_session(sim.raws, p)
+            results = {c: clean_session(sim.raws, p) for c, p in configs.items()}
+            for c, base in derived.items():
+                try:
+                    al = align_session({s: r.skeletons for s, r in results[base].items()}, AlignParams())
+                except StageError as err:
+                    print(f"  {mix} seed {seed}: first-pass align failed ({err}); no cross-view figures")
+                    continue
+                t0 = CLOCK()
+                results[c], _ = cross_view_pass(results[base], al.calibrations, configs[base].cross_view)
+                cv_cpu.append(CLOCK() - t0)
+            for c, res in results.items():
                 acc[c].append((*score(sim, res), *score(sim, res, count_unusable=True)[:2], *spike_and_swap(sim, res)))
                 if mix == "all":
                     for k, (h, t) in recall_by_kind(sim, res, displaced).items():
@@ -230,6 +256,8 @@ def accuracy(seeds: list[int], duration: float) -> list[dict]:
                         v[0] += h
                         v[1] += t
         for c, v in acc.items():
+            if not v:
+                continue
             a = np.array(v)
             m = np.nanmean(a, axis=0)
             lo = np.nanmin(a, axis=0)
@@ -237,8 +265,11 @@ def accuracy(seeds: list[int], duration: float) -> list[dict]:
                   f"{m[6]:6.3f} {m[7]:6.3f} {m[8]:6.3f}  {lo[0]:.3f} / {lo[1]:.3f}")
             rows.append({"bench": "clean", "case": f"accuracy {mix} {c}", "precision": m[0], "recall": m[1],
                          "strict_precision": m[2], "strict_recall": m[3]})
+        if cv_cpu:
+            print(f"  cross-view pass CPU time: {np.mean(cv_cpu):.3f} s per {duration:.0f} s session "
+                  "(after the per-sensor pass and a first align; not part of the 0.25 s per-sensor target)")
         if mix == "all":
-            for c in configs:
+            for c in (*configs, *derived):
                 print(f"  recall by cause ({c}, pooled over seeds): " + ", ".join(
                     f"{k} {h / t:.3f} (n={t})" if t else f"{k} - (n=0)" for k, (h, t) in kinds[c].items()
                     if not k.startswith("drift:")))

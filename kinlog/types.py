@@ -40,7 +40,7 @@ class Reason(IntEnum):
     VELOCITY = 6  # single-frame spike beyond a speed limit (beyond the paper)
     BONE_LENGTH = 7  # bone length inconsistent within the frame (beyond the paper)
     UNUSABLE_JOINT = 8  # > 1/3 of this sensor's samples of this joint were outliers (Table I '\')
-    CROSS_VIEW = 9  # disagrees with the other sensors' consensus (fuse, beyond the paper)
+    CROSS_VIEW = 9  # disagrees with the other sensors' consensus (clean's cross-view pass; fuse; beyond the paper)
     GAP = 10  # align: a gap longer than the interpolation bound on the reference timeline
     STRUCTURE = 11  # body-structure constraint (left-leg joint on the right of the spine, ...)
     PHASE = 12  # off the joint's gait-phase template relative to the pelvis (clean, beyond the paper)

@@ -1,4 +1,5 @@
-"""``kinlog clean SESSION/raw.mcap -o SESSION/clean.mcap [--pipeline X.toml] [--rrd PATH]``."""
+"""``kinlog clean SESSION/raw.mcap -o SESSION/clean.mcap [--pipeline X.toml] [--rrd PATH]
+[--cross-view SESSION/aligned.pass1.mcap]``."""
 
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ def _params(pipeline: Path | None, preset: str | None) -> tuple[Any, str]:
     return stage_params(pipeline, "clean", base=presets[preset]() if preset else None)
 
 
-_COUNTED = ("region", "structure", "small_cluster", "sigma3", "tracking_state", "velocity", "bone_length", "phase")
+_COUNTED = ("region", "structure", "small_cluster", "sigma3", "tracking_state", "velocity", "bone_length", "phase",
+            "cross_view")
 
 
 def _tables(summary: dict[str, Any]) -> tuple[Table, Table]:
@@ -57,12 +59,15 @@ def clean(
     preset: str | None = typer.Option(None, "--preset", help="default | paper | passthrough"),
     rrd: Path | None = typer.Option(None, "--rrd", help="also write this clean.rrd"),
     joint: str = typer.Option("KneeLeft", "--joint", help="joint shown as the paper's Fig. 5a in the .rrd"),
+    cross_view: Path | None = typer.Option(
+        None, "--cross-view",
+        help="a first-pass aligned.mcap of the same session: also run the cross-view pass with its calibrations"),
 ) -> None:
     """Remove outliers per sensor and joint (the paper's Algorithm 1, plus kinlog's checks)."""
     from kinlog.tasks.clean import run_clean
 
     params, name = _params(pipeline, preset)
-    summary = run_clean(raw, output, params, rrd_path=rrd, pipeline=name, viz_joint=joint)
+    summary = run_clean(raw, output, params, rrd_path=rrd, pipeline=name, viz_joint=joint, cross_view_path=cross_view)
     con = Console()
     totals, per_joint = _tables(summary)
     con.print(totals)

@@ -7,6 +7,11 @@ provenance records the same parameters and the same SHA-256 of every input as no
 ``.rrd`` exists when rerun logs are wanted); ``force`` redoes every stage. The report has no
 MCAP provenance of its own, so the runner keeps the hashes it was made from in
 ``SESSION/run.json`` (written atomically after every run, with what ran and how long it took).
+
+With ``[clean.cross_view] enabled`` the clean step is two passes: ``raw.mcap -> clean.pass1.mcap
+-> aligned.pass1.mcap`` (per-sensor cleaning and a first align), then ``clean --cross-view``
+-> ``clean.mcap`` (its provenance lists ``aligned.pass1.mcap`` as an input); align then runs on
+the final ``clean.mcap`` as usual.
 """
 
 from __future__ import annotations
@@ -37,6 +42,10 @@ STAGE_FILES: dict[str, tuple[str, str]] = {
     "fuse": ("aligned.mcap", "fused.mcap"),
 }
 STEPS = (*STAGE_FILES, "report")
+# with [clean.cross_view] enabled the clean step is clean -> align -> clean --cross-view; the
+# first pass keeps its files under these names
+CLEAN_PASS1 = "clean.pass1.mcap"
+ALIGNED_PASS1 = "aligned.pass1.mcap"
 # files the report reads; a change to any of them makes the report stale
 REPORT_INPUTS = (RAW, "clean.mcap", "aligned.mcap", "fused.mcap")
 
@@ -155,6 +164,11 @@ def run_session(
         # the .rrd is named after the output (clean.rrd, aligned.rrd, fused.rrd; DESIGN.md)
         rrd_path = out.with_suffix(".rrd") if rrd else None
         params = pipeline.stage_params(stage)
+        if stage == "clean" and _cross_view_enabled(params):
+            run_step = _run_two_pass_clean(pipeline, sdir, table, hashes, force, rrd_path, notify)
+            upstream_ran |= run_step.status == "ran"
+            steps.append(run_step)
+            continue
         if force:
             fresh, why = False, "forced"
         else:
@@ -203,6 +217,52 @@ def run_session(
     record.update({"pipeline": pipeline.name, "pipeline_file": pipeline.source, "last_run": run.to_json()})
     atomic_write_text(sdir / RUN_RECORD, json.dumps(record, indent=2, sort_keys=True, default=str) + "\n")
     return run
+
+
+def _cross_view_enabled(params: Any) -> bool:
+    """Whether the clean parameters ask for the cross-view pass (``[clean.cross_view] enabled``)."""
+    cv = getattr(params, "cross_view", None)
+    return bool(getattr(cv, "enabled", False))
+
+
+def _run_two_pass_clean(pipeline: Pipeline, sdir: Path, table: Mapping[str, Callable[..., Any]], hashes: _Hashes,
+                        force: bool, rrd_path: Path | None, notify: Progress) -> StageRun:
+    """The clean step with the cross-view pass: clean -> align (first pass, ``CLEAN_PASS1`` and
+    ``ALIGNED_PASS1``, no .rrd) -> clean --cross-view (``clean.mcap``, recording the first-pass
+    aligned file as an input). Each sub-step is skipped when up to date; one StageRun."""
+    raw, clean1, aligned1 = sdir / RAW, sdir / CLEAN_PASS1, sdir / ALIGNED_PASS1
+    out = sdir / STAGE_FILES["clean"][1]
+    params = pipeline.stage_params("clean")
+    subs = [
+        ("clean", raw, clean1, params, None, {}),
+        ("align", clean1, aligned1, pipeline.stage_params("align"), None, {}),
+        ("clean", raw, out, params, rrd_path, {"cross_view_path": aligned1}),
+    ]
+    ran: list[str] = []
+    seconds = 0.0
+    summary: Any = {}
+    first_why = ""
+    for stage, inp, outp, prm, rrd_p, kw in subs:
+        fresh, why = (False, "forced") if force else _stage_is_fresh(stage, inp, outp, prm, rrd_p, hashes)
+        if fresh:
+            log.info("%s: %s -> %s skipped (%s)", sdir, stage, outp.name, why)
+            continue
+        if not ran:
+            first_why = f"{outp.name}: {why}"
+            notify("clean", "start", first_why)
+        t0 = time.perf_counter()
+        summary = table[stage](inp, outp, prm, rrd_path=rrd_p, pipeline=pipeline.name, **kw)
+        seconds += time.perf_counter() - t0
+        hashes.forget(outp)
+        ran.append(outp.name)
+    if not ran:
+        why = "inputs and parameters unchanged"
+        notify("clean", "skipped", why)
+        return StageRun("clean", "skipped", why, 0.0, str(out))
+    notify("clean", "ran", f"{seconds:.2f} s")
+    if ran[-1] != out.name:  # the first pass re-made identical files: clean.mcap was up to date
+        summary = {}
+    return StageRun("clean", "ran", f"{first_why} (ran {', '.join(ran)})", seconds, str(out), _plain(summary))
 
 
 # --- freshness -----------------------------------------------------------------------------

@@ -9,11 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from kinlog.errors import ParameterError
-from kinlog.io import McapOut, Provenance, Recording, input_record, new_session_id, read_raw
+from kinlog.errors import InputError, ParameterError
+from kinlog.io import McapOut, Provenance, Recording, input_record, new_session_id, read_calibrations, read_raw
 from kinlog.io import codec
 from kinlog.joints import KINECT_V2
-from kinlog.stages.clean import CleanParams, CleanResult, clean_session
+from kinlog.stages.clean import CleanParams, CleanResult, clean_session, cross_view_pass
 from kinlog.types import RawBodies
 
 log = logging.getLogger(__name__)
@@ -55,15 +55,36 @@ def session_summary(results: dict[str, CleanResult]) -> dict[str, Any]:
             "unusable": {s: r.summary["unusable"] for s, r in results.items()}}
 
 
+def _cross_view_calibrations(aligned_path: str | Path, session_id: str, sensors: list[str]) -> dict[str, Any]:
+    """The calibrations of a first-pass ``aligned.mcap`` of the SAME session (checked by session id)."""
+    rec = Recording(aligned_path)
+    prov = rec.provenance
+    if prov is None or prov.stage != "align":
+        raise InputError(f"--cross-view {rec.path}: not an aligned.mcap (its provenance stage is "
+                         f"{prov.stage if prov else 'missing'!r})")
+    if prov.session_id and session_id and prov.session_id != session_id:
+        raise InputError(f"--cross-view {rec.path}: session {prov.session_id} is not the session being cleaned "
+                         f"({session_id})")
+    cals = read_calibrations(rec)
+    missing = [s for s in sensors if s not in cals]
+    if missing:
+        raise InputError(f"--cross-view {rec.path}: no calibration for {', '.join(missing)}")
+    return cals
+
+
 def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | None = None, *,
-              rrd_path: str | Path | None = None, pipeline: str = "", viz_joint: str = "KneeLeft") -> dict[str, Any]:
+              rrd_path: str | Path | None = None, pipeline: str = "", viz_joint: str = "KneeLeft",
+              cross_view_path: str | Path | None = None) -> dict[str, Any]:
     """Clean a session: read ``raw_path``, write ``/clean/<sensor>/body`` to ``out_path``.
 
     The summary (per sensor: chosen body and why, counts by reason per joint, unusable joints,
     leg-swap frames) is stored in the output's ``kinlog.summary`` record under ``clean`` and
-    returned. ``viz_joint`` is the joint drawn as the paper's Fig. 5a in the ``.rrd``. Raises
-    InputError/SchemaError for an unreadable raw file, ParameterError for an unknown
-    ``viz_joint``, OutputError when the output cannot be written.
+    returned. ``viz_joint`` is the joint drawn as the paper's Fig. 5a in the ``.rrd``.
+    ``cross_view_path``: a first-pass ``aligned.mcap`` of the same session; its calibrations
+    (transforms, clocks, mirror flags) drive the cross-view pass (``params.cross_view``) after
+    the per-sensor one, and the file is recorded as an input in the provenance. Raises
+    InputError/SchemaError for an unreadable raw file or an aligned file of another session,
+    ParameterError for an unknown ``viz_joint``, OutputError when the output cannot be written.
     """
     params = params if params is not None else CleanParams()
     rec = Recording(raw_path)
@@ -75,10 +96,28 @@ def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | 
             if not r.joint_set.has(viz_joint):
                 msg = f"--joint {viz_joint!r}: not a joint of {r.joint_set.name} ({rec.path}, {r.sensor})"
                 raise ParameterError(msg)
+    cals = None
+    if cross_view_path is not None:
+        if not params.cross_view.enabled:
+            raise ParameterError(f"--cross-view {cross_view_path}: clean.cross_view.enabled is false in these "
+                                 "parameters (the paper configuration has no cross-view pass)")
+        cals = _cross_view_calibrations(cross_view_path, session_id, [s for s, r in raws.items() if r.n_frames])
     results = clean_session(raws, params)
+    if cals is not None:
+        # sensors without frames take no part (nothing to judge, nothing to resample)
+        live = {s: r for s, r in results.items() if r.skeletons.n_frames}
+        updated, _info = cross_view_pass(live, cals, params.cross_view)
+        results = {s: updated.get(s, r) for s, r in results.items()}
     summary = session_summary(results)
+    if cals is not None:
+        summary["cross_view"] = {"calibrations": str(cross_view_path),
+                                 "calls": sum(r.summary["cross_view"]["calls"] for r in results.values()
+                                              if "cross_view" in r.summary)}
+    inputs = [input_record(raw_path, prov_in.stage if prov_in else "")]
+    if cross_view_path is not None:
+        inputs.append(input_record(cross_view_path, "align"))
     prov = Provenance(stage="clean", session_id=session_id, params=dataclasses.asdict(params), pipeline=pipeline,
-                      inputs=(input_record(raw_path, prov_in.stage if prov_in else ""),))
+                      inputs=tuple(inputs))
     with McapOut(out_path, prov) as out:
         for r in results.values():
             if r.skeletons.n_frames:

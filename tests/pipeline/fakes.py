@@ -46,14 +46,16 @@ CLASSES = {"clean": FakeParams, "align": FakeParams, "fuse": FakeParams}
 PREV = {"clean": "simulate", "align": "clean", "fuse": "align"}
 
 
-def _write(stage: str, inp: Path, out: Path, params: Any, rrd_path: Path | None, pipeline: str) -> dict:
+def _write(stage: str, inp: Path, out: Path, params: Any, rrd_path: Path | None, pipeline: str,
+           extra: Path | None = None) -> dict:
     inp, out = Path(inp), Path(out)
     if stage == "clean" and (inp.parent / "FAIL").exists():
         raise StageError(f"{inp}: fake clean refuses this session")
     if stage == "clean" and (inp.parent / "BUG").exists():
         raise RuntimeError("fake bug")
     sid = Recording(inp).provenance.session_id
-    prov = Provenance(stage, sid, dataclasses.asdict(params), pipeline, (input_record(inp, PREV[stage]),))
+    inputs = (input_record(inp, PREV[stage]),) + ((input_record(Path(extra), "align"),) if extra else ())
+    prov = Provenance(stage, sid, dataclasses.asdict(params), pipeline, inputs)
     n = 3
     sk = Skeletons.from_positions("kinect1", np.arange(n, dtype=np.int64), np.zeros((n, 25, 3)), "kinect1")
     with McapOut(out, prov) as w:
@@ -63,8 +65,8 @@ def _write(stage: str, inp: Path, out: Path, params: Any, rrd_path: Path | None,
     return {"stage": stage, "n": n}
 
 
-def fake_clean(inp, out, params, *, rrd_path=None, pipeline=""):
-    return _write("clean", inp, out, params, rrd_path, pipeline)
+def fake_clean(inp, out, params, *, rrd_path=None, pipeline="", cross_view_path=None):
+    return _write("clean", inp, out, params, rrd_path, pipeline, cross_view_path)
 
 
 def fake_align(inp, out, params, *, rrd_path=None, pipeline=""):

@@ -114,3 +114,31 @@ def test_bad_session_folders(tmp_path: Path) -> None:
     with pytest.raises(StageError):
         run_session(_pipeline(), sdir, tasks=TASKS)
     assert not (sdir / "clean.mcap").exists()
+
+
+@dataclasses.dataclass(frozen=True)
+class _CrossView:
+    enabled: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class _CleanWithCrossView(FakeParams):
+    cross_view: _CrossView = dataclasses.field(default_factory=_CrossView)
+
+
+def test_cross_view_clean_is_two_passes_then_skipped(tmp_path: Path) -> None:
+    sdir = make_session(tmp_path / "s", seed=7)
+    pl = dataclasses.replace(_pipeline(), clean=_CleanWithCrossView())
+    run = run_session(pl, sdir, tasks=TASKS)
+    assert _status(run) == dict.fromkeys(STEPS, "ran")
+    assert "ran clean.pass1.mcap, aligned.pass1.mcap, clean.mcap" in run.step("clean").reason
+    names = [i["name"] for i in Recording(sdir / "clean.mcap").provenance.inputs]
+    assert names == ["raw.mcap", "aligned.pass1.mcap"]
+    assert Recording(sdir / "aligned.pass1.mcap").provenance.inputs[0]["name"] == "clean.pass1.mcap"
+    again = run_session(pl, sdir, tasks=TASKS)
+    assert _status(again) == dict.fromkeys(STEPS, "skipped")
+    # a changed first pass (its align) re-makes the cross-view clean and everything after it
+    pl2 = dataclasses.replace(pl, align=FakeParams(k=5))
+    third = run_session(pl2, sdir, tasks=TASKS)
+    assert _status(third) == dict.fromkeys(STEPS, "ran")
+    assert "ran aligned.pass1.mcap, clean.mcap" in third.step("clean").reason

@@ -19,6 +19,9 @@ Order of the steps for one sensor (each beyond-the-paper step switchable, see ``
 9. the Table I rule: > 1/3 of a joint's reported samples rejected -> the joint is unusable,
    every frame of it invalid with reason UNUSABLE_JOINT.
 
+A second, cross-view pass (``crossview.py``, ``cross_view_pass``) runs after a first align:
+a joint-frame far from the other sensors' consensus at that time -> CROSS_VIEW.
+
 Everything is numpy in, numpy out; no file or viewer I/O here.
 """
 
@@ -32,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.joints import JointSet
+from kinlog.stages.clean.crossview import cross_view_pass
 from kinlog.stages.clean.extras import (
     apply_leg_swap,
     bone_rejects,
@@ -44,7 +48,7 @@ from kinlog.stages.clean.extras import (
     velocity_spikes,
 )
 from kinlog.stages.clean.kmeans import KMeansResult, kmeans_batched, simplified_silhouette
-from kinlog.stages.clean.params import CleanParams, params_from_dict
+from kinlog.stages.clean.params import CleanParams, CrossViewParams, params_from_dict
 from kinlog.stages.clean.phase import phase_rejects
 from kinlog.stages.clean.region import lateral_axis, region_outside, structure_violations
 from kinlog.stages.clean.rules import cluster_rules, unusable_joints
@@ -53,7 +57,8 @@ from kinlog.types import Correction, RawBodies, Reason, Skeletons
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CleanParams", "CleanResult", "clean_sensor", "clean_session", "params_from_dict"]
+__all__ = ["CleanParams", "CleanResult", "CrossViewParams", "clean_sensor", "clean_session", "cross_view_pass",
+           "params_from_dict"]
 
 REASON_NAMES = {int(r): r.name.lower() for r in Reason}
 

@@ -351,6 +351,64 @@ class PhaseParams:
 
 
 @dataclass(frozen=True)
+class CrossViewParams:
+    """The cross-view pass (``crossview.py``, beyond the paper): after a first clean -> align,
+    a joint-frame farther from the other sensors' consensus than ``max_dev_m`` (TRACKED) or
+    ``max_dev_inferred_m`` (INFERRED: the Kinect's own guess, a priori likelier to be a hidden
+    joint's drift) -> CROSS_VIEW. Measured choices (docs/clean.md, "Cross-view pass").
+
+    ``enabled``: whether the pipeline runs the second pass (clean -> align -> clean
+    --cross-view -> align -> fuse); off in the paper configuration. ``k_scale``: > 0 raises a
+    threshold to ``k_scale`` x the sensor-joint's median deviation (off: the target, a gross
+    error, is absolute, and the scaled floor cost recall). ``min_others``: other sensors
+    needed for a consensus (>= 2: a consensus of one is no consensus). ``min_frames``: frames
+    compared before a sensor-joint is judged at all. ``max_gap_s``: the others are
+    interpolated over gaps up to this long (align's rule). ``rounds``: repeat, leaving the
+    previous round's calls out of the consensus. ``subtract_offset``: remove each sensor-
+    joint's median offset from the consensus first (off: the offset is part of the sensor's
+    error). ``leg_swaps``: compare frames with the legs relabelled where that fits the
+    consensus clearly better (align's rule and thresholds, ``FacingParams``).
+    ``consensus``: ``"median"`` of the others, or ``"weighted"``: the inverse-variance mean
+    (each other's variance = its median deviation from the median, squared) of the others
+    within ``max(gate_m, gate_k * its scale)`` of their median.
+    """
+
+    enabled: bool = True
+    max_dev_m: float = 0.15
+    max_dev_inferred_m: float = 0.115
+    k_scale: float = 0.0
+    min_others: int = 2
+    min_frames: int = 30
+    max_gap_s: float = 0.1
+    rounds: int = 2
+    subtract_offset: bool = False
+    leg_swaps: bool = True
+    consensus: str = "weighted"
+    gate_m: float = 0.10
+    gate_k: float = 3.0
+
+    def __post_init__(self) -> None:
+        if not (self.max_dev_m > 0 and self.max_dev_inferred_m > 0):
+            raise _bad("cross_view.max_dev_m/max_dev_inferred_m", (self.max_dev_m, self.max_dev_inferred_m),
+                       "must be > 0 m")
+        if not self.k_scale >= 0:
+            raise _bad("cross_view.k_scale", self.k_scale, "must be >= 0 (0: no scaled floor)")
+        if not (isinstance(self.min_others, int) and self.min_others >= 2):
+            raise _bad("cross_view.min_others", self.min_others,
+                       "must be an integer >= 2 (one other is no consensus)")
+        if not (isinstance(self.min_frames, int) and self.min_frames >= 1):
+            raise _bad("cross_view.min_frames", self.min_frames, "must be an integer >= 1")
+        if not 0 < self.max_gap_s <= 2.0:
+            raise _bad("cross_view.max_gap_s", self.max_gap_s, "must be in (0, 2] s")
+        if self.consensus not in ("median", "weighted"):
+            raise _bad("cross_view.consensus", self.consensus, "must be 'median' or 'weighted'")
+        if not (self.gate_m >= 0 and self.gate_k > 0):
+            raise _bad("cross_view.gate_m/gate_k", (self.gate_m, self.gate_k), "need gate_m >= 0 and gate_k > 0")
+        if not (isinstance(self.rounds, int) and self.rounds >= 1):
+            raise _bad("cross_view.rounds", self.rounds, "must be an integer >= 1")
+
+
+@dataclass(frozen=True)
 class CleanParams:
     """All clean-stage parameters.
 
@@ -368,6 +426,7 @@ class CleanParams:
     bone: BoneParams = field(default_factory=BoneParams)
     leg_swap: LegSwapParams = field(default_factory=LegSwapParams)
     phase: PhaseParams = field(default_factory=PhaseParams)
+    cross_view: CrossViewParams = field(default_factory=CrossViewParams)
     unusable_fraction: float = 1.0 / 3.0
     unusable: bool = True
     min_points: int = 10
@@ -388,6 +447,7 @@ class CleanParams:
             bone=BoneParams(enabled=False),
             leg_swap=LegSwapParams(enabled=False),
             phase=PhaseParams(enabled=False),
+            cross_view=CrossViewParams(enabled=False),
         )
 
     @staticmethod
@@ -401,6 +461,7 @@ class CleanParams:
             bone=BoneParams(enabled=False),
             leg_swap=LegSwapParams(enabled=False),
             phase=PhaseParams(enabled=False),
+            cross_view=CrossViewParams(enabled=False),
             unusable=False,
         )
 
