@@ -597,6 +597,7 @@ def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls, reported: Map
                            "calibration": {}, "clock_offset_error_s": {}}
     total = tm.OutlierScore(0, 0, 0, 0)
     strict = tm.OutlierScore(0, 0, 0)
+    usable = tm.OutlierScore(0, 0, 0, 0)
     if sess.clean is None:
         nulls.null("truth.outliers", "clean.mcap missing or unreadable")
     else:
@@ -615,14 +616,22 @@ def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls, reported: Map
             rs = tm.reasons_in_raw_labels(sk)
             sc = tm.headline_outlier_score(rs, faults[idx], reported=reported.get(s))
             st = tm.strict_outlier_score(rs, faults[idx], reported=reported.get(s))
+            # the cleaner's own figure (docs/clean.md): the per-frame calls on the joints it
+            # kept usable (a joint the 1/3 rule condemned is left out instead of all called)
+            rep_s = reported.get(s)
+            keep = ~(rs == Reason.UNUSABLE_JOINT).any(axis=0)[None]
+            su = tm.headline_outlier_score(rs, faults[idx], reported=keep if rep_s is None else rep_s & keep)
             total = total + sc
             strict = strict + st
+            usable = usable + su
             ps = f"truth.outliers.per_sensor.{s}"
             out["outliers"]["per_sensor"][s] = {
                 "precision": nulls.val(sc.precision, f"{ps}.precision", "no outlier called"),
                 "recall": nulls.val(sc.recall, f"{ps}.recall", "no injected gross fault"),
                 "strict_precision": nulls.val(st.precision, f"{ps}.strict_precision", "no outlier called"),
                 "strict_recall": nulls.val(st.recall, f"{ps}.strict_recall", "no gross joint-frame"),
+                "usable_precision": nulls.val(su.precision, f"{ps}.usable_precision", "no outlier called on usable joints"),
+                "usable_recall": nulls.val(su.recall, f"{ps}.usable_recall", "no injected gross fault on usable joints"),
                 "tp": sc.tp, "fp": sc.fp, "fn": sc.fn,
             }
         o = out["outliers"]
@@ -630,6 +639,10 @@ def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls, reported: Map
         o["recall"] = nulls.val(total.recall, "truth.outliers.recall", "no injected gross fault")
         o["strict_precision"] = nulls.val(strict.precision, "truth.outliers.strict_precision", "no outlier called")
         o["strict_recall"] = nulls.val(strict.recall, "truth.outliers.strict_recall", "no gross joint-frame")
+        o["usable_precision"] = nulls.val(usable.precision, "truth.outliers.usable_precision",
+                                          "no outlier called on usable joints")
+        o["usable_recall"] = nulls.val(usable.recall, "truth.outliers.usable_recall",
+                                       "no injected gross fault on usable joints")
         o.update({"tp": total.tp, "fp": total.fp, "fn": total.fn,
                   "positive_faults": "precision: GROSS; recall: GROSS & (SPIKE|OCCLUDED_SNAP|OCCLUDED_DRIFT)"})
     if sess.calibrations is None or ref is None:

@@ -159,18 +159,22 @@ def table_sensors(data: dict[str, Any]) -> Table:
 def table_outliers(data: dict[str, Any]) -> Table | None:
     if "truth" not in data:
         return None
-    t = Table("Outlier detection vs injected gross faults (truth)", ["Sensor", "precision", "recall", "TP", "FP", "FN"])
+    t = Table("Outlier detection vs injected gross faults (truth)",
+              ["Sensor", "precision", "recall", "precision, usable joints", "recall, usable joints", "TP", "FP", "FN"])
     c = _Cells(data)
     per = data["truth"]["outliers"].get("per_sensor", {})
     for s, e in per.items():
-        t.rows.append([s, c.cell(f"truth.outliers.per_sensor.{s}.precision"),
-                       c.cell(f"truth.outliers.per_sensor.{s}.recall"), str(e["tp"]), str(e["fp"]), str(e["fn"])])
+        ps = f"truth.outliers.per_sensor.{s}"
+        t.rows.append([s, c.cell(f"{ps}.precision"), c.cell(f"{ps}.recall"), c.cell(f"{ps}.usable_precision"),
+                       c.cell(f"{ps}.usable_recall"), str(e["tp"]), str(e["fp"]), str(e["fn"])])
     o = data["truth"]["outliers"]
     t.rows.append(["all", c.cell("truth.outliers.precision"), c.cell("truth.outliers.recall"),
+                   c.cell("truth.outliers.usable_precision"), c.cell("truth.outliers.usable_recall"),
                    str(o.get("tp", "-")), str(o.get("fp", "-")), str(o.get("fn", "-"))])
-    t.notes.append("Every joint-frame clean.mcap rejects counts, including all frames of a joint the 1/3 rule made "
-                   "unusable (so precision is lower than the headline figure of docs/clean.md, which scores the "
-                   "per-frame decisions on the joints kept usable); right = truly > 10 cm off; recall over injected gross faults.")
+    t.notes.append("A call is right when the joint-frame is truly > 10 cm off; recall is over injected gross faults. "
+                   "precision / recall: every joint-frame clean.mcap rejects, all frames of a joint the 1/3 rule "
+                   "made unusable included (TP/FP/FN count these); 'usable joints': the per-frame decisions on the "
+                   "joints kept usable (the cleaner's headline figure in docs/clean.md).")
     return c.finish(t)
 
 

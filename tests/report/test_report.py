@@ -81,7 +81,7 @@ def test_issue_minimum_keys(report):
             assert k in e, (m, k)
             assert e[k] is not None, (m, k, report["null_reasons"])
     t = report["truth"]
-    assert set(t["outliers"]) >= {"precision", "recall"}
+    assert set(t["outliers"]) >= {"precision", "recall", "usable_precision", "usable_recall"}
     assert set(t["calibration"]["kinect1"]) == {"rotation_deg", "translation_m"}
     assert set(t["clock_offset_error_s"]) == {"kinect1", "kinect2", "kinect3"}
 
@@ -102,6 +102,10 @@ def test_numbers_make_sense_against_truth(report):
         assert e["gait"]["stride_time_s"] == pytest.approx(1.1, abs=0.04)
         assert e["step_width_mean_m"] == pytest.approx(0.2, abs=0.01)
     assert report["truth"]["outliers"]["per_sensor"]["kinect1"]["recall"] > 0.9
+    # no joint is unusable here, so the usable-joints scope is the same count
+    k1 = report["truth"]["outliers"]["per_sensor"]["kinect1"]
+    assert not report["sensors"]["kinect1"]["cleaned"]["unusable_joints"]
+    assert k1["usable_recall"] == k1["recall"] and k1["usable_precision"] == k1["precision"]
     for s in ("kinect1", "kinect2"):
         assert report["truth"]["calibration"][s]["rotation_deg"] < 1.0
         assert report["truth"]["calibration"][s]["translation_m"] < 0.02
