@@ -79,7 +79,8 @@ def bench_paper_estimator() -> None:
         x[:, 2, :, 2] -= bias_cm / 100
         valid = np.ones(x.shape[:3], bool)
         paper, nf = m.awf_paper_variances(x, valid, 1e-12)
-        pair, _ = m.kinlog_variances(x, valid, KinlogParams(window_frames=3000, centered=True), 1e-12)
+        pair, _ = m.kinlog_variances(x, valid, KinlogParams(window_frames=3000, centered=True, shrink_samples=0.0),
+                                     1e-12)  # the estimator itself, without the shrinkage
         ep = paper[-1, :, 0] / true
         ek = pair[1500, :, 0] / true
         print(f"  centre z={centre[2]:.1f} m, bias +-{bias_cm:.1f} cm: paper/true = {np.array2string(ep, precision=2)}"
@@ -115,9 +116,15 @@ def bench_accuracy(seeds: list[int], duration: float) -> None:
     variants = {m_: FuseParams(method=m_, sensor="kinect3") for m_ in METHODS}
     kp = KinlogParams()
     variants["kinlog centred var window"] = replace(FuseParams(), kinlog=replace(kp, centered=True))
+    variants["kinlog no shrinkage"] = replace(FuseParams(), kinlog=replace(kp, shrink_samples=0.0))
+    variants["kinlog r per class (fixed)"] = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, r_source="class")))
+    variants["kinlog no pelvis bone"] = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, pelvis=False)))
+    variants["kinlog round 1 (none of 3)"] = replace(FuseParams(), kinlog=replace(
+        kp, shrink_samples=0.0, cv=replace(kp.cv, r_source="class", pelvis=False)))
     variants["kinlog cv, no bone proj."] = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, bones=False)))
     variants["kinlog no smoother"] = replace(FuseParams(), kinlog=replace(kp, smoother="none"))
-    variants["kinlog old (SG9, centred)"] = replace(FuseParams(), kinlog=replace(kp, smoother="savgol", centered=True))
+    variants["kinlog old (SG9, centred)"] = replace(FuseParams(), kinlog=replace(
+        kp, smoother="savgol", centered=True, shrink_samples=0.0))
     variants["kinlog no cross-view"] = replace(FuseParams(), consensus=replace(FuseParams().consensus, enabled=False))
     res: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}
     best_single = []

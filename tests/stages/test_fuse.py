@@ -70,7 +70,8 @@ def test_kinlog_pairwise_recovers_variances_with_bias_far_from_origin(seed: int)
     biases = [(0.02, 0, 0), (0, -0.015, 0.01), (0, 0, 0), (-0.01, 0, 0.02), (0.0, 0.03, 0)]
     aligned, _ = _static(stds, 3000, seed, centre=(0.3, 0.2, 2.5), biases=biases)
     st = stack(aligned)
-    p = KinlogParams(window_frames=3000, centered=True)  # the whole series around frame 1500
+    # the whole series around frame 1500; the estimator itself, without the shrinkage
+    p = KinlogParams(window_frames=3000, centered=True, shrink_samples=0.0)
     var, _ = m.kinlog_variances(st.x, st.valid, p, 1e-9)
     est = var[1500, :, 0]
     true = 3 * np.square(stds)
@@ -102,7 +103,7 @@ def test_kinlog_window_follows_a_noise_change() -> None:
         "kinect3": _series(truth + 0.01 * rng.standard_normal(truth.shape), "kinect3"),
     }
     st = stack(aligned)
-    var, _ = m.kinlog_variances(st.x, st.valid, KinlogParams(window_frames=90), 1e-9)
+    var, _ = m.kinlog_variances(st.x, st.valid, KinlogParams(window_frames=90, shrink_samples=0.0), 1e-9)
     early, late = var[100:500, 0, 0].mean(), var[700:1100, 0, 0].mean()
     assert early == pytest.approx(3e-4, rel=0.2)
     assert late == pytest.approx(3 * 0.04**2, rel=0.2)

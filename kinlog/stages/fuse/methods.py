@@ -39,6 +39,15 @@ def incidence(n_sensors: int) -> np.ndarray:
     return inc
 
 
+@lru_cache(maxsize=64)
+def sensor_pairs(n_sensors: int) -> np.ndarray:
+    """intp (s, s - 1): row i lists the indices of the pairs that contain sensor i (read-only)."""
+    a, b = pairs(n_sensors)
+    out = np.array([np.nonzero((a == i) | (b == i))[0] for i in range(n_sensors)], dtype=np.intp)
+    out.setflags(write=False)
+    return out
+
+
 @lru_cache(maxsize=4096)
 def _pattern_inverse(n_sensors: int, lam: float, code: int) -> np.ndarray:
     """Inverse of the ridge normal matrix for the usable-pair pattern ``code`` (bit p = pair p)."""
@@ -276,6 +285,36 @@ def solve_pairs(v: np.ndarray, c: np.ndarray, n_sensors: int, p: KinlogParams) -
     return sol
 
 
+def window_variances(win: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndarray:
+    """Sensor variances (..., s, j) from window sums (..., 5, n_pairs, j) of :func:`pair_moments`:
+    :func:`pair_variances`, :func:`solve_pairs`, then :func:`shrink_to_mean` when
+    ``p.shrink_samples > 0``."""
+    v, c = pair_variances(win, p.min_pair_samples)
+    var = solve_pairs(v, c, n_sensors, p)
+    if p.shrink_samples > 0:
+        var = shrink_to_mean(var, win[..., 0, :, :], n_sensors, p.shrink_samples)
+    return var
+
+
+def shrink_to_mean(var: np.ndarray, counts: np.ndarray, n_sensors: int, n0: float) -> np.ndarray:
+    """Shrink each sensor's variance toward the count-weighted mean over the sensors (that is,
+    its weight toward equal weights) with weight ``n0 / (n_i + n0)``; ``n_i`` = the most samples
+    any pair of sensor i has in the window.
+
+    A variance from n samples has a relative sampling error of about sqrt(2 / (3 (n - 1))) (3-D,
+    chi-square), so early in a session the estimated weights are mostly noise; this is the
+    posterior mean under a prior worth ``n0`` samples that the sensors are equally noisy.
+
+    Args:
+        var: (..., s, j); counts: (..., n_pairs, j) pair sample counts in the window.
+    """
+    n = counts[..., sensor_pairs(n_sensors), :].max(axis=-2) if n_sensors > 1 else np.zeros(var.shape)
+    tot = n.sum(axis=-2, keepdims=True)
+    mean = np.sum(n * var, axis=-2, keepdims=True) / np.where(tot > 0, tot, 1.0)
+    mean = np.where(tot > 0, mean, var)
+    return (n * var + n0 * mean) / (n + n0)
+
+
 def kinlog_variances(
     x: np.ndarray, valid: np.ndarray, p: KinlogParams, floor: float, *, centered: bool | None = None,
 ) -> tuple[np.ndarray, int]:
@@ -289,8 +328,7 @@ def kinlog_variances(
     mom = pair_moments(x, valid)
     if centered or p.update_every <= 1:
         csum = running_sums(mom)
-        v, c = pair_variances(window_sums(csum, p.window_frames, centered), p.min_pair_samples)
-        var = solve_pairs(v, c, s, p)
+        var = window_variances(window_sums(csum, p.window_frames, centered), s, p)
     else:
         var = block_variances(mom, s, p)
     return _floor(var, valid, floor)
@@ -315,8 +353,7 @@ def block_variances(mom: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndar
     f = mom.shape[0]
     h = min(f, w)
     out = np.empty((f, n_sensors, mom.shape[-1]))
-    v, c = pair_variances(running_sums(mom[:h])[1:], p.min_pair_samples)
-    out[:h] = solve_pairs(v, c, n_sensors, p)
+    out[:h] = window_variances(running_sums(mom[:h])[1:], n_sensors, p)
     if f <= w:
         return out
     nb = f // d
@@ -327,8 +364,7 @@ def block_variances(mom: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndar
     est = [out[w - 1][None]]  # block wb - 1 ends at frame w - 1: the warm-up's last estimate
     if nb > wb:
         i = np.arange(wb, nb)
-        v, c = pair_variances(bcs[i + 1] - bcs[i + 1 - wb], p.min_pair_samples)
-        est.append(solve_pairs(v, c, n_sensors, p))
+        est.append(window_variances(bcs[i + 1] - bcs[i + 1 - wb], n_sensors, p))
     vb = np.concatenate(est)
     t = np.arange(w, f)
     out[w:] = vb[(t + 1) // d - wb]

@@ -13,6 +13,7 @@ from typing import Any
 
 from kinlog.errors import ParameterError
 
+R_SOURCES = ("estimate", "class")
 METHOD_NAMES = ("single", "average", "awf-paper", "confidence", "kalman", "kinlog")
 
 
@@ -95,15 +96,37 @@ class CvSmootherParams:
     hands, hand tips, thumbs; knee; foot: ankles, feet) a white-acceleration spectral density
     ``q_*`` (m^2/s^3) and the fused estimate's per-axis noise variance ``r_*`` (m^2); only
     ``q dt^3 / r`` matters. The ``r_*`` defaults are the medians of kinlog's own fused-variance
-    estimates (sum_i W_i^2 sigma_i^2 / 3) on the simulator's default rig; the ``q_*`` were chosen
-    by RMSE over seeds 0-7 (gait: knees and feet accelerate hardest, at heel strike and toe-off).
+    estimates (sum_i W_i^2 sigma_i^2 / 3) on the simulator's default rig; with the default
+    ``r_source = "estimate"`` they are only the prior of each joint's own running estimate. The
+    ``q_*`` were chosen by RMSE over seeds 0-7 in round 1 (gait: knees and feet accelerate
+    hardest, at heel strike and toe-off).
 
     Attributes:
         half_window: H; the smoother uses frames t-H..t+H and the streaming output is H frames
             late (10 = 0.33 s at 30 Hz; the RTS kernel has decayed to < 1 % by then).
         rate_hz: nominal frame rate (the model is in frames; the aligned timeline is the
             reference sensor's, whose frames are regular).
+        r_source: where the measurement variance ``r`` of each joint comes from. ``"estimate"``
+            (default): per joint, from kinlog's own fused-variance estimates, causally: the mean
+            of ``sum_i W_i^2 sigma_i^2 / 3`` over the joint's fused frames up to t, with the
+            class's ``r_*`` as a prior worth ``r_prior_frames`` frames (so it needs no constants
+            from the simulator once a session has run a few seconds, and the noisiest joints,
+            thumbs and hand tips, are smoothed more than the wrists of their class).
+            ``"class"``: the fixed ``r_*`` per class (round 1's default). Measured -0.2 to -0.3 %
+            RMSE on every one of 20 simulated sessions (docs/fuse.md).
+        r_prior_frames: weight of the class prior in the ``"estimate"`` mean, in frames.
+        r_every_frames: the per-joint ``r`` is re-evaluated at the end of every block of this
+            many frames (frame t uses the running mean up to the last block end <= t; before the
+            first, the class prior); 10 like ``update_every``, so the streaming form pays for the
+            evaluation once per block.
+        lam_steps_per_octave: ``q dt^3 / r`` is rounded to this many steps per factor 2 (4:
+            within +-9 %, far inside the flat region of the RMSE), so that a few kernels serve a
+            whole session (one convolution per distinct value) and the streaming form finds the
+            same kernels.
         bones: project the smoothed skeleton onto constant bone lengths.
+        pelvis: also hold the hip-to-hip distance constant (the two hip joint centres sit on one
+            rigid bone, the pelvis, which the Kinect bone tree does not contain; -0.2 % RMSE on
+            every one of 20 simulated sessions).
         bone_window_frames: causal window of the bone-length means (frames).
         bone_min_samples: a bone needs this many frames in its window before it is projected.
         bone_iterations: sweeps of the projection (3 converges to < 0.1 mm on the simulator).
@@ -121,12 +144,27 @@ class CvSmootherParams:
     r_hand: float = 2.82e-4
     r_knee: float = 2.2e-4
     r_foot: float = 1.31e-4
+    r_source: str = "estimate"
+    r_prior_frames: float = 30.0
+    r_every_frames: int = 10
+    lam_steps_per_octave: int = 4
     bones: bool = True
+    pelvis: bool = True
     bone_window_frames: int = 300
     bone_min_samples: int = 10
     bone_iterations: int = 3
 
     def __post_init__(self) -> None:
+        if self.r_source not in R_SOURCES:
+            msg = f"fuse parameter kinlog.cv.r_source must be one of {', '.join(R_SOURCES)}; got {self.r_source!r}"
+            raise ParameterError(msg)
+        _positive("kinlog.cv.r_prior_frames", float(self.r_prior_frames))
+        if self.r_every_frames < 1:
+            msg = f"fuse parameter kinlog.cv.r_every_frames must be >= 1, got {self.r_every_frames!r}"
+            raise ParameterError(msg)
+        if self.lam_steps_per_octave < 1:
+            msg = f"fuse parameter kinlog.cv.lam_steps_per_octave must be >= 1, got {self.lam_steps_per_octave!r}"
+            raise ParameterError(msg)
         if not 0 <= self.half_window <= 30:
             msg = f"fuse parameter kinlog.cv.half_window must be in 0..30, got {self.half_window!r}"
             raise ParameterError(msg)
@@ -176,6 +214,13 @@ class KinlogParams:
             the pairs cannot identify (two sensors; a sensor without partners in the window). It
             enters the solve as a weak ridge term of weight ``prior_weight``.
         prior_weight: ridge weight relative to one pair equation.
+        shrink_samples: n0. Each sensor's variance is shrunk toward the sample-weighted mean of
+            the sensors' variances of that joint (that is, its weight toward the average's) with
+            weight ``n0 / (n + n0)``, n = the sensor's samples in the window: a variance from n
+            samples has a relative sampling error of about sqrt(2 / (3 (n - 1))), so the weights
+            of the first seconds of a session are mostly noise (the posterior mean under a prior
+            worth n0 samples that the sensors are equally noisy). 30 = 1 s; 10-100 give the same
+            RMSE within 0.1 % on the simulator (docs/fuse.md). 0 = off.
         state_weights: also use the tracking state: variance / confidence weight (inferred joints
             get 1/0.2 = 5x the variance with the default ConfidenceParams). Off by default: after
             clean has rejected the bad inferred joints, the remaining ones were as accurate as
@@ -202,6 +247,7 @@ class KinlogParams:
     update_every: int = 10
     prior_var_m2: float = 3e-4
     prior_weight: float = 1e-3
+    shrink_samples: float = 30.0
     state_weights: bool = False
     smooth_frames: int = 9
     smooth_order: int = 2
@@ -231,6 +277,7 @@ class KinlogParams:
             raise ParameterError(msg)
         _positive("kinlog.prior_var_m2", self.prior_var_m2)
         _positive("kinlog.prior_weight", self.prior_weight)
+        _positive("kinlog.shrink_samples", float(self.shrink_samples), allow_zero=True)
 
 
 @dataclass(frozen=True)

@@ -12,10 +12,13 @@ over the window t-H..t+H with a diffuse prior, using only the valid samples of t
     F = [[1, 1], [0, 1]], Qb = [[1/3, 1/2], [1/2, 1]] (frame units), lam = q dt^3 / r
 
 which is linear in the samples: ``p_t = sum_u k_u y_{t+u}`` with a kernel that depends only on
-``lam`` and on which samples are valid. A full window uses one kernel per joint class (a
-convolution); a window cut by a gap or the session edge gets the kernel of its own validity
-pattern (one small solve per distinct pattern). The streaming form applies the same kernels to
-the last 2H+1 fused frames, so it equals the batch form with an output delay of H frames.
+``lam`` and on which samples are valid. ``lam`` is per joint and, by default, per frame: ``r``
+is the joint's own running mean fused variance (:func:`adaptive_lam`), rounded to a quarter
+octave so that a session needs few kernels. A full window is a convolution (one per joint class
+with fixed ``r``; one per joint and run of equal ``lam`` otherwise); a window cut by a gap or the
+session edge gets the kernel of its own validity pattern (one small solve per distinct pattern).
+The streaming form applies the same kernels to the last 2H+1 fused frames, so it equals the
+batch form with an output delay of H frames.
 
 Gap bound: nothing is filled. A joint-frame without a fused value stays missing; a sample more
 than H frames away never influences a frame; a valid frame whose window holds fewer than two
@@ -26,13 +29,15 @@ smoothed series' bone lengths over a causal window of ``bone_window`` frames (>=
 of them), and the smoothed skeleton is projected onto those lengths: for each bone the length
 error is removed along the bone, split between its two joints in proportion to their variances
 (the stiffer, better-known joint moves less); ``iterations`` sweeps over the bones, grouped so
-that no two bones of a group share a joint (each group is one vectorised step).
+that no two bones of a group share a joint (each group is one vectorised step). The bones are
+the joint set's tree plus, by default, the pelvis (hip to hip), which is rigid on a real body.
 """
 
 from __future__ import annotations
 
 import math
 from functools import lru_cache
+from itertools import pairwise
 
 import numpy as np
 from scipy.ndimage import correlate1d
@@ -118,25 +123,40 @@ def lam_per_joint(classes: np.ndarray, q: np.ndarray, r: np.ndarray, dt: float) 
 
 def smooth_cv(pos: np.ndarray, valid: np.ndarray, lam: np.ndarray, half: int) -> np.ndarray:
     """The windowed CV smoother of the module docstring. pos (f, j, 3), valid (f, j),
-    lam (j,) -> (f, j, 3); NaN stays NaN, nothing is filled."""
+    lam (j,) or (f, j) (the kernel of frame t is the one of ``lam[t]``) -> (f, j, 3); NaN stays
+    NaN, nothing is filled."""
     if half <= 0:
         return pos
     n = 2 * half + 1
     f = pos.shape[0]
+    lam2 = np.broadcast_to(np.asarray(lam, dtype=np.float64), valid.shape)
     xz = np.where(valid[..., None], pos, 0.0)
-    lams = np.unique(lam)
+    lams = np.unique(lam2)
     out = pos.copy()
     # frames whose whole window is valid: a convolution (invalid count in the window == 0)
     bad = np.concatenate([np.zeros((1, valid.shape[1]), np.int64), np.cumsum(~valid, axis=0, dtype=np.int64)])
     full = np.zeros(valid.shape, bool)
     if f >= n:
         full[half:f - half] = valid[half:f - half] & (bad[n:] - bad[:f - n + 1] == 0)
-        conv = np.empty(pos.shape)
-        cls = np.searchsorted(lams, lam)
-        for i in range(lams.size):  # one convolution per joint class (C speed)
-            idx = np.nonzero(cls == i)[0]
-            conv[:, idx] = correlate1d(xz[:, idx], full_kernel(n, float(lams[i])), axis=0, mode="constant")
-        np.copyto(out, conv, where=full[..., None])
+        if np.ndim(lam) == 1:
+            cls = np.searchsorted(lams, lam)
+            conv = np.empty(pos.shape)
+            for i in range(lams.size):  # one convolution per joint class (C speed)
+                idx = np.nonzero(cls == i)[0]
+                conv[:, idx] = correlate1d(xz[:, idx], full_kernel(n, float(lams[i])), axis=0, mode="constant")
+            np.copyto(out, conv, where=full[..., None])
+        else:
+            # lam per frame, piecewise constant in time: one convolution per joint and run
+            for jj in range(valid.shape[1]):
+                col = lam2[:, jj]
+                cut = np.concatenate([[0], np.nonzero(col[1:] != col[:-1])[0] + 1, [f]])
+                for a, b in pairwise(cut):
+                    lo, hi = max(a, half), min(b, f - half)  # full windows lie inside these
+                    if hi <= lo or not full[lo:hi, jj].any():
+                        continue
+                    seg = correlate1d(xz[lo - half:hi + half, jj], full_kernel(n, float(col[a])), axis=0,
+                                      mode="constant")[half:half + hi - lo]
+                    np.copyto(out[lo:hi, jj], seg, where=full[lo:hi, jj, None])
     part = valid & ~full
     if part.any():
         tt, jj = np.nonzero(part)
@@ -148,7 +168,7 @@ def smooth_cv(pos: np.ndarray, valid: np.ndarray, lam: np.ndarray, half: int) ->
         tt, jj, bits, src = tt[keep], jj[keep], bits[keep], src[keep]
         if tt.size:
             cc = (bits.astype(np.int64) << np.arange(n)).sum(axis=1)
-            li = np.searchsorted(lams, lam[jj])
+            li = np.searchsorted(lams, lam2[tt, jj])
             key = cc * lams.size + li
             uniq, inv = np.unique(key, return_inverse=True)
             kern = np.stack([_cached_kernel(int(k // lams.size), n, float(lams[k % lams.size])) for k in uniq])
@@ -159,7 +179,8 @@ def smooth_cv(pos: np.ndarray, valid: np.ndarray, lam: np.ndarray, half: int) ->
 
 
 def smooth_cv_centre(xz_buf: np.ndarray, code: np.ndarray, centre: np.ndarray, ok: np.ndarray,
-                     kernels: np.ndarray, lam: np.ndarray, half: int) -> np.ndarray:
+                     kernels: np.ndarray, lam: np.ndarray, half: int, code_full: int | None = None
+                     ) -> np.ndarray:
     """Streaming form: the smoothed centre frame of the last 2H+1 fused frames, with the same
     kernels as :func:`smooth_cv`.
 
@@ -173,10 +194,11 @@ def smooth_cv_centre(xz_buf: np.ndarray, code: np.ndarray, centre: np.ndarray, o
         (j, 3), the input value where the frame is invalid or its window has < 2 samples.
     """
     n = 2 * half + 1
-    out = centre.copy()
-    full = ok & (code == (1 << n) - 1)
+    full = ok & (code == ((1 << n) - 1 if code_full is None else code_full))
     acc = np.einsum("njc,jn->jc", xz_buf, kernels)
-    np.copyto(out, acc, where=full[:, None])
+    if full.all():
+        return acc
+    out = np.where(full[:, None], acc, centre)
     for jj in np.nonzero(ok & ~full)[0]:
         c = int(code[jj])
         if c.bit_count() >= 2:
@@ -252,32 +274,32 @@ def project_bones_frame(pos: np.ndarray, valid: np.ndarray, var: np.ndarray, len
                         plan: list[tuple[int, int, int]], iterations: int) -> np.ndarray:
     """:func:`project_bones` for one frame (j, 3), in plain floats: the same steps in the same
     order (the bones of a group share no joint, so one after the other is the group's step),
-    without the per-call cost of ~150 small numpy operations (streaming)."""
+    without the per-call cost of ~150 small numpy operations (streaming). A joint is unpacked
+    into three floats and written back as a tuple (the cheapest way in CPython); joints of no
+    active bone are never written, so invalid joints come back as they went in."""
     x = pos.tolist()
     ok = valid.tolist()
     w = var.tolist()
     tg = length.tolist()
+    sqrt, isfinite = math.sqrt, math.isfinite
     active = []
     for b, pa, ch in plan:
         t = tg[b]
-        if ok[pa] and ok[ch] and math.isfinite(t):
+        if ok[pa] and ok[ch] and isfinite(t):
             tot = w[pa] + w[ch]
-            active.append((x[pa], x[ch], t, w[pa] / tot, w[ch] / tot))
+            active.append((pa, ch, t, w[pa] / tot, w[ch] / tot))
     for _ in range(iterations):
-        for xa, xc, t, fa, fc in active:
-            dx, dy, dz = xc[0] - xa[0], xc[1] - xa[1], xc[2] - xa[2]
-            ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+        for pa, ch, t, fa, fc in active:
+            ax, ay, az = x[pa]
+            cx, cy, cz = x[ch]
+            dx, dy, dz = cx - ax, cy - ay, cz - az
+            ln = sqrt(dx * dx + dy * dy + dz * dz)
             if ln > 1e-9:
                 sc = (ln - t) / ln
                 dx, dy, dz = sc * dx, sc * dy, sc * dz
-                xa[0] += fa * dx
-                xa[1] += fa * dy
-                xa[2] += fa * dz
-                xc[0] -= fc * dx
-                xc[1] -= fc * dy
-                xc[2] -= fc * dz
-    out = np.array(x, dtype=np.float64)
-    return np.where(valid[:, None], out, pos)
+                x[pa] = (ax + fa * dx, ay + fa * dy, az + fa * dz)
+                x[ch] = (cx - fc * dx, cy - fc * dy, cz - fc * dz)
+    return np.array(x, dtype=np.float64)
 
 
 # -- the whole post-fusion step, batch and streaming ---------------------------------------------
@@ -299,20 +321,60 @@ def bone_targets(csum_hi: np.ndarray, csum_lo: np.ndarray, min_samples: int) -> 
     return np.where(ok, tot / np.where(ok, cnt, 1.0), np.nan)
 
 
+def pelvis_pair(names: tuple[str, ...] | list[str]) -> tuple[int, int] | None:
+    """Indices of the left and right hip joints (Kinect v2 ``HipLeft``, Azure ``HIP_LEFT``), or None."""
+    low = [n.lower().replace("_", "") for n in names]
+    if "hipleft" in low and "hipright" in low:
+        return low.index("hipleft"), low.index("hipright")
+    return None
+
+
+def quantize_lam(lam: np.ndarray, steps_per_octave: int) -> np.ndarray:
+    """``lam`` rounded to ``steps_per_octave`` steps per factor 2: ``2^(k / steps)`` with k the
+    rounded integer, so every input of one step gives the same float (the batch and the
+    streaming form find the same cached kernel)."""
+    return np.exp2(np.round(np.log2(lam) * steps_per_octave) / steps_per_octave)
+
+
+def adaptive_lam(fvar: np.ndarray, ok: np.ndarray, cs: CvSetup) -> np.ndarray:
+    """Batch: per frame and joint ``q dt^3 / r_j(t)`` (quantized), ``r_j(t)`` the causal mean
+    of the joint's fused variance ``fvar`` (f, j) over its fused frames up to the last block end
+    (every ``r_every_frames``) at or before t, with the class ``r`` as a prior worth
+    ``r_prior_frames`` frames. Returns (f, j)."""
+    f = fvar.shape[0]
+    d = cs.p.r_every_frames
+    # np.cumsum adds frame after frame, as the streaming form's running sums do
+    tot = np.cumsum(np.where(ok, fvar, 0.0), axis=0)
+    cnt = np.cumsum(ok, axis=0, dtype=np.float64)
+    ends = np.arange(d - 1, f, d)
+    prior = cs.lam_of(np.zeros(fvar.shape[1]), np.zeros(fvar.shape[1]))  # before the first block end
+    lam_blocks = np.concatenate([prior[None], cs.lam_of(tot[ends], cnt[ends])])  # (1 + blocks, j)
+    return lam_blocks[(np.arange(f) + 1) // d]
+
+
 class CvSetup:
     """What the smoother needs for one joint set and parameter set (built once).
 
-    Attributes: ``classes`` (j,) class index, ``r`` (5,) per-class r, ``lam`` (j,) q dt^3 / r,
-    ``half`` H, ``bones`` (b, 2) joint indices (empty when the projection is off), ``groups``.
+    Attributes: ``classes`` (j,) class index, ``r`` (5,) per-class r, ``lam`` (j,) q dt^3 / r
+    of the class r, ``adaptive`` (``r_source == "estimate"``: per-frame lam from
+    :func:`adaptive_lam`), ``half`` H, ``bones`` (b, 2) joint indices (empty when the
+    projection is off; the pelvis pair appended when ``pelvis``), ``groups``.
     """
 
     def __init__(self, names: tuple[str, ...], bones: np.ndarray, p: CvSmootherParams) -> None:
         self.p = p
         self.classes = joint_classes(names)
         self.r = np.asarray(p.r(), float)
+        self.r_joint = self.r[self.classes]
+        self.q_dt3 = np.asarray(p.q(), float)[self.classes] / p.rate_hz**3
         self.lam = lam_per_joint(self.classes, np.asarray(p.q(), float), self.r, 1.0 / p.rate_hz)
+        self.adaptive = p.r_source == "estimate"
         self.half = int(p.half_window)
-        self.bones = np.asarray(bones, dtype=np.intp).reshape(-1, 2) if p.bones else np.zeros((0, 2), np.intp)
+        b = np.asarray(bones, dtype=np.intp).reshape(-1, 2)
+        hips = pelvis_pair(names)
+        if p.pelvis and hips is not None and b.shape[0]:
+            b = np.concatenate([b, np.array([hips], dtype=np.intp)])
+        self.bones = b if p.bones else np.zeros((0, 2), np.intp)
         self.groups = bone_groups(self.bones)
         n = 2 * self.half + 1
         lams = np.unique(self.lam)
@@ -321,10 +383,17 @@ class CvSetup:
         # the projection's bones in group order, for one frame at a time
         self.plan = [(int(b), int(self.bones[b, 0]), int(self.bones[b, 1])) for g in self.groups for b in g]
 
+    def lam_of(self, fvar_sum: np.ndarray, count: np.ndarray) -> np.ndarray:
+        """Quantized ``q dt^3 / r`` from running sums of the fused variance and frame counts."""
+        n0 = self.p.r_prior_frames
+        r = (fvar_sum + n0 * self.r_joint) / (count + n0)
+        return quantize_lam(self.q_dt3 / r, self.p.lam_steps_per_octave)
+
 
 def apply_cv(fused: np.ndarray, ok: np.ndarray, fvar: np.ndarray, cs: CvSetup) -> np.ndarray:
     """Batch: smooth (f, j, 3) and project onto the causal-window mean bone lengths."""
-    out = smooth_cv(fused, ok, cs.lam, cs.half)
+    lam = adaptive_lam(fvar, ok, cs) if cs.adaptive else cs.lam
+    out = smooth_cv(fused, ok, lam, cs.half)
     if cs.bones.shape[0] == 0 or cs.p.bone_iterations == 0:
         return out
     ln, bok = bone_lengths(out, ok, cs.bones)
