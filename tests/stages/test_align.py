@@ -442,6 +442,10 @@ def test_bad_reference_and_standing_still() -> None:
     nosync = params_from_dict({"timesync": {"enabled": False}})
     with pytest.raises(StageError, match="degenerate"):
         align_session(still, nosync)
+    # Kinect-sized noise (1.5 cm) on a subject standing still is still no motion
+    still, _ = session(8, duration=8.0, still=True, noise=0.015)
+    with pytest.raises(StageError, match="degenerate"):
+        align_session(still, nosync)
 
 
 def test_too_little_overlap_raises() -> None:

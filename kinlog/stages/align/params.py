@@ -170,7 +170,10 @@ class RigidParams:
             second principal axis; a walking subject's joints swing ~0.1-0.2 m fore-aft and
             ~0.05 m up-down, a subject standing still only by the noise.
         min_motion_m: with ``joint_offsets``, the joints' motion about their means must reach
-            this RMS along its main direction (walking: ~0.1 m; standing still: the noise).
+            this RMS along its main direction (IRLS-weighted). Walking: 8-14 cm in the final
+            fits of 16 simulated 20 s sessions, less in an intermediate fit whose robust
+            weights dropped much of a limb (4.6 cm once: seed 64, kinect4, which 5 cm refused);
+            standing still: the noise, ~1-1.5 cm for Kinect joints.
         joint_weights: weight each joint by its inverse residual variance (a foot or a hand
             seen edge-on is far noisier than the pelvis), clipped to 1/9..9 of the average.
         joint_offsets: estimate a constant offset per joint between the two views (each
@@ -201,7 +204,7 @@ class RigidParams:
     min_frames: int = 30
     max_rotation_std_deg: float = 0.25
     min_spread_m: float = 0.05
-    min_motion_m: float = 0.05
+    min_motion_m: float = 0.03
     joint_weights: bool = False
     joint_offsets: bool = True
     bias_prior_m: float = 0.015
