@@ -51,6 +51,16 @@ class TimeSyncParams:
             no timing information.
         tracked_only: build the signals from joints the sensor reported TRACKED only; an
             inferred (occluded) joint follows the truth with a lag, which would bias the offset.
+        edge_guard_s: a correlation peak closer than this to an edge of the search window is
+            not taken (its far flank lies outside the window, so it may be the near side of a
+            gait alias beyond the edge: seed 64, 20 s, kinect4 peaked at -499 ms, a step from
+            the truth, inside a +-500 ms window). Such a sensor goes to ``chain``.
+        offset_std_floor_s: added (in quadrature) to the offset's standard error from the
+            spread of the windowed offsets: noise that grows with the distance to the camera
+            distorts a sensor's distance signals by gait phase, the same in every window (with
+            the noise as the only fault the signal of one sensor peaks 0.5-2.8 ms off the
+            truth), so the windows' spread alone understates the error (short sessions: 20 s
+            errors / reported std had a 90th percentile of 6 without it).
         chain: a sensor whose clock has no clear peak against the reference (a gait alias as
             high as the peak: short sessions, a view that sees the legs badly) is synchronised
             against every other sensor already synchronised to the reference instead, and the
@@ -73,11 +83,17 @@ class TimeSyncParams:
     global_span_s: float = 120.0
     min_signal_std_m: float = 0.01
     tracked_only: bool = True
+    edge_guard_s: float = 0.05
+    offset_std_floor_s: float = 0.002
     chain: bool = True
 
     def __post_init__(self) -> None:
         _check(math.isfinite(self.search_center_s), "timesync.search_center_s", self.search_center_s, "must be finite")
         _check(0 < self.max_offset_s <= 10, "timesync.max_offset_s", self.max_offset_s, "must be in (0, 10] s")
+        _check(0 <= self.offset_std_floor_s < 1, "timesync.offset_std_floor_s", self.offset_std_floor_s,
+               "must be in [0, 1) s")
+        _check(0 <= self.edge_guard_s < self.max_offset_s, "timesync.edge_guard_s", self.edge_guard_s,
+               "must be in [0, max_offset_s) s")
         _check(10 <= self.signal_rate_hz <= 2000, "timesync.signal_rate_hz", self.signal_rate_hz,
                "must be in [10, 2000] Hz")
         _check(0 < self.min_peak_corr < 1, "timesync.min_peak_corr", self.min_peak_corr, "must be in (0, 1)")

@@ -364,6 +364,7 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
     # both hypotheses, all channels: the global span only
     sums = {sw: _block_sums(rs, ss, lag_lo + base, n_full, block) for sw, (rs, ss) in hyps.items()}
     main = slice(wl, wl + (m_hi - m_lo) + 1)
+    guard = int(round(params.edge_guard_s / dt))
     best: tuple[float, bool, tuple[int, float, float, float], np.ndarray] | None = None
     n_sym0 = int(ksym.sum())
     for swapped in hyps:
@@ -377,8 +378,8 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
             if np.isfinite(c_lat).any():
                 curve = 0.5 * (c_sym + c_lat)
         pk = _peak(curve)
-        if pk is None:
-            continue
+        if pk is None or min(pk[0], curve.size - 1 - pk[0]) < guard:
+            continue  # none, or so near the window's edge that its far flank is unseen
         if best is None or pk[2] > best[0]:
             best = (pk[2], swapped, pk, cnt)
     if best is None:
@@ -478,6 +479,9 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
     elif wt_a.size >= 2:
         offset_s = float(np.mean(wo_a))
         offset_std = float(np.std(wo_a, ddof=1) / np.sqrt(wt_a.size)) * inflate
+    # the view-dependent distortion of the distance signals shifts every window alike, so
+    # it does not average out over windows: a floor on the standard error
+    offset_std = float(np.hypot(offset_std, params.offset_std_floor_s)) if np.isfinite(offset_std) else offset_std
     if abs(offset_s - lag_global) > 2 * params.window_search_s:
         log.warning("%s: windowed clock offsets disagree with the global peak (%.4f vs %.4f s)",
                     name, offset_s, lag_global)
