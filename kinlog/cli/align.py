@@ -21,7 +21,8 @@ def _table(summary: dict[str, Any]) -> Table:
         return "-" if v is None else format(v, fmt)
 
     for s, d in summary["sensors"].items():
-        t.add_row(s, d["method"], "yes" if d["mirrored"] else "no", f(d["clock_offset_ms"], ".2f"),
+        method = d["method"] + (" [red](suspect fit)[/red]" if d.get("suspect_fit") else "")
+        t.add_row(s, method, "yes" if d["mirrored"] else "no", f(d["clock_offset_ms"], ".2f"),
                   f(d["clock_offset_std_ms"], ".2f"), f(d["clock_drift_ppm"], ".1f"), str(d["dropped_frames"]),
                   f"{d['leg_swaps_clean']}/{d['leg_swaps_align']}", f(d["rms_residual_mm"], ".1f"),
                   f(d.get("rotation_std_deg"), ".2f"), f(d.get("position_std_cm"), ".1f"))

@@ -415,6 +415,25 @@ def test_a_clock_without_a_clear_peak_is_synchronised_through_another_sensor(mon
         align_session(sk, AlignParams())
 
 
+def test_a_fit_on_a_wrong_clock_is_flagged_suspect(monkeypatch: pytest.MonkeyPatch) -> None:
+    import dataclasses
+
+    import kinlog.stages.align as align_mod
+
+    real = align_mod.estimate_clock
+
+    def off_by_a_quarter_stride(ref: Skeletons, sk: Skeletons, *args: object, **kw: object) -> ClockFit:
+        c = real(ref, sk, *args, **kw)
+        return dataclasses.replace(c, offset_ns=c.offset_ns + 250_000_000) if sk.sensor == "kinect1" else c
+
+    sk, _truth = session(7, duration=24.0)
+    assert align_session(sk, AlignParams()).summary["suspect_fits"] == []
+    monkeypatch.setattr(align_mod, "estimate_clock", off_by_a_quarter_stride)
+    res = align_session(sk, AlignParams())
+    assert res.summary["suspect_fits"] == ["kinect1"]
+    assert res.summary["sensors"]["kinect1"]["suspect_fit"] and not res.summary["sensors"]["kinect2"]["suspect_fit"]
+
+
 def test_align_with_a_given_calibration_matches() -> None:
     sk, truth = session(5, duration=30.0)
     res = align_session(sk, AlignParams())

@@ -396,8 +396,11 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
             "rotation_std_deg": _num(fit.posterior_rotation_std_deg) if fit is not None else None,
             "position_std_cm": _num(fit.position_std_m * 100) if fit is not None else None,
         }
+    suspects = _suspect_fits(fits)
+    for s in summ:
+        summ[s]["suspect_fit"] = s in suspects
     summary = {
-        "reference": ref, "sensors": summ,
+        "reference": ref, "sensors": summ, "suspect_fits": sorted(suspects),
         "corrections": {
             "mirrored_sensors": [s for s in sensors if mirrored[s]],
             "leg_swaps_align": int(sum(int(v.sum()) for v in leg_swaps.values())),
@@ -463,6 +466,26 @@ def compose_clocks(a: ClockFit, b: ClockFit, host_t_ns: np.ndarray, via: str) ->
                     peak_corr=float(min(a.peak_corr, b.peak_corr)), peak_margin=float(min(a.peak_margin, b.peak_margin)),
                     lateral_swapped=a.lateral_swapped != b.lateral_swapped, method=f"{a.method}-via:{via}",
                     window_t_ns=a.window_t_ns, window_offset_ns=win)
+
+
+SUSPECT_SIGMA_RATIO = 1.5  # residual scale vs the median of the other fits
+
+
+def _suspect_fits(fits: dict[str, RigidFit]) -> set[str]:
+    """Sensors whose robust residual scale is far above the others' (a wrong clock alias, a
+    wrong mirror decision or another subject leave ~2x), each with a warning; needs >= 3 fits.
+    On the simulator the residual scales of one session lie within ~1.25x of their median."""
+    if len(fits) < 3:
+        return set()
+    out = set()
+    for s, f in fits.items():
+        others = float(np.median([g.sigma_m for k, g in fits.items() if k != s]))
+        if f.sigma_m > SUSPECT_SIGMA_RATIO * others:
+            log.warning("%s: its fit's residual scale %.1f cm is %.1fx the other sensors' (%.1f cm): check its "
+                        "clock, facing and subject (summary: suspect_fit)", s, f.sigma_m * 100, f.sigma_m / others,
+                        others * 100)
+            out.add(s)
+    return out
 
 
 def _given_clock(cal: Calibration, sk: Skeletons) -> ClockFit:
