@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+import warnings
 
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
@@ -259,8 +260,11 @@ def accuracy(seeds: list[int], duration: float) -> list[dict]:
             if not v:
                 continue
             a = np.array(v)
-            m = np.nanmean(a, axis=0)
-            lo = np.nanmin(a, axis=0)
+            with warnings.catch_warnings():
+                # a column that is all NaN (e.g. no leg-swap frames in a mix) stays NaN, silently
+                warnings.simplefilter("ignore", RuntimeWarning)
+                m = np.nanmean(a, axis=0)
+                lo = np.nanmin(a, axis=0)
             print(f"{mix:20s} {c:8s} {m[0]:6.3f} {m[1]:6.3f} {m[2]:6.3f} {m[3]:6.3f} {m[4]:6.3f} {m[5]:6.3f} "
                   f"{m[6]:6.3f} {m[7]:6.3f} {m[8]:6.3f}  {lo[0]:.3f} / {lo[1]:.3f}")
             rows.append({"bench": "clean", "case": f"accuracy {mix} {c}", "precision": m[0], "recall": m[1],

@@ -78,11 +78,11 @@ def _flags(out: dict[str, CleanResult]) -> dict[str, np.ndarray]:
     return {s: r.skeletons.reason == Reason.CROSS_VIEW for s, r in out.items()}
 
 
-@pytest.mark.parametrize("n_sensors", [3, 4, 5])
-def test_displaced_joint_flagged_there_and_nowhere_else(n_sensors: int) -> None:
+@pytest.mark.parametrize(("n_sensors", "min_others"), [(3, 2), (4, 3), (5, 3), (5, 2)])
+def test_displaced_joint_flagged_there_and_nowhere_else(n_sensors: int, min_others: int) -> None:
     res, cals, _ = _toy(n_sensors)
     _displace(res, "kinect2", "KneeLeft", slice(100, 140), np.array([0.0, 0.0, -0.20]))
-    out, info = cross_view_pass(res, cals, CrossViewParams())
+    out, info = cross_view_pass(res, cals, CrossViewParams(min_others=min_others))
     f = _flags(out)
     expect = np.zeros((N, len(JS)), dtype=bool)
     expect[100:140, JS.index("KneeLeft")] = True
@@ -160,16 +160,79 @@ def test_label_index_composes_mirror_and_leg_swap() -> None:
     assert idx[1, JS.index("HandLeft")] == JS.index("HandRight")
 
 
-def test_two_sensors_warn_and_flag_nothing(caplog: pytest.LogCaptureFixture) -> None:
+@pytest.mark.parametrize(("n_sensors", "min_others"), [(2, 2), (3, 3)])
+def test_too_few_sensors_warn_and_flag_nothing(n_sensors: int, min_others: int,
+                                               caplog: pytest.LogCaptureFixture) -> None:
     res, cals, _ = _toy(3)
-    res.pop("kinect3")
-    cals.pop("kinect3")
+    if n_sensors == 2:
+        res.pop("kinect3")
+        cals.pop("kinect3")
     _displace(res, "kinect2", "KneeLeft", slice(100, 140), np.array([0.0, 0.0, -0.5]))
     with caplog.at_level(logging.WARNING):
-        out, _ = cross_view_pass(res, cals, CrossViewParams())
+        out, _ = cross_view_pass(res, cals, CrossViewParams(min_others=min_others))
     assert not any(_flags(out)[s].any() for s in out)
-    assert "consensus needs 2 others" in caplog.text
+    assert f"consensus needs {min_others} others" in caplog.text
     assert any("nothing flagged" in w for w in out["kinect2"].summary["warnings"])
+
+
+def test_two_agreeing_others_are_no_consensus() -> None:
+    """Five sensors, kinect2's left knee 20 cm off in frames 100-140; in frames 120-140
+    kinect3 and kinect4 lost that knee, so only kinect1 and kinect5 remain as others there.
+    Default (min_others = 3): judged and rejected in 100-120 only, kept (not compared) in
+    120-140; with min_others = 2 the two others suffice and all 40 frames are rejected."""
+    res, cals, _ = _toy(5)
+    k = JS.index("KneeLeft")
+    _displace(res, "kinect2", "KneeLeft", slice(100, 140), np.array([0.0, 0.0, -0.20]))
+    for s in ("kinect3", "kinect4"):
+        sk = res[s].skeletons
+        valid, pos = sk.valid.copy(), sk.positions.copy()
+        valid[118:142, k] = False  # a margin: the others are interpolated at kinect2's times
+        pos[118:142, k] = np.nan
+        res[s] = CleanResult(skeletons=sk.with_(valid=valid, positions=pos), unusable=res[s].unusable, summary={})
+    f3 = _flags(cross_view_pass(res, cals, CrossViewParams())[0])["kinect2"][:, k]
+    f2 = _flags(cross_view_pass(res, cals, CrossViewParams(min_others=2))[0])["kinect2"][:, k]
+    assert f3[100:117].all() and not f3[121:140].any() and not f3[:100].any() and not f3[140:].any()
+    np.testing.assert_array_equal(np.flatnonzero(f2), np.arange(100, 140))
+
+
+def test_weighted_consensus_standard_error_by_hand() -> None:
+    """Three others at one frame and joint, per-sensor deviation scales 2, 2 and 4 cm (median
+    3-D distances): weights 1/s^2 = 2500, 2500, 625 (sum 5625); the consensus is the weighted
+    mean and its per-axis SE is sqrt(1/5625) / 1.5381722 (the median of |N(0, I_3)|) = 8.668 mm."""
+    from kinlog.stages.clean.crossview import _weighted_others
+
+    x = np.array([[0.00, 0.0, 0.0], [0.02, 0.0, 0.0], [0.04, 0.0, 0.0]])[:, None, None, :]  # (m, 1, 1, 3)
+    ok = np.ones((3, 1, 1), dtype=bool)
+    cons, var = _weighted_others(x, ok, np.array([[0.02], [0.02], [0.04]]), CrossViewParams())
+    assert cons[0, 0, 0] == pytest.approx((2500 * 0.0 + 2500 * 0.02 + 625 * 0.04) / 5625)
+    assert np.sqrt(var[0, 0]) == pytest.approx(np.sqrt(1 / 5625) / 1.5381722, rel=1e-6)
+    assert np.sqrt(var[0, 0]) == pytest.approx(0.008668, abs=1e-6)
+
+
+def test_threshold_plus_standard_errors_keeps_what_the_consensus_cannot_resolve() -> None:
+    """``se_k`` (off by default): the criterion is 10 cm (both states) and each sample's
+    threshold grows by se_k = 3 standard errors of its consensus, calibration error
+    se_cal_m = 1 cm included: 0.10 + 3 sqrt(se^2 + 0.01^2) >= 13 cm. An 11.5 cm displacement
+    (beyond 10 cm, within the consensus' uncertainty) is kept, a 16 cm one rejected; with
+    se_k = 0 both are rejected."""
+    res, cals, _ = _toy(5, noise=0.002)
+    _displace(res, "kinect2", "WristRight", slice(50, 100), np.array([0.115, 0.0, 0.0]))
+    _displace(res, "kinect2", "KneeLeft", slice(150, 200), np.array([0.0, 0.0, 0.16]))
+    p = CrossViewParams(max_dev_m=0.10, max_dev_inferred_m=0.10, se_k=3.0, se_cal_m=0.01)
+    out, info = cross_view_pass(res, cals, p)
+    f = _flags(out)["kinect2"]
+    w, kn = JS.index("WristRight"), JS.index("KneeLeft")
+    assert not f[:, w].any()
+    np.testing.assert_array_equal(np.flatnonzero(f[:, kn]), np.arange(150, 200))
+    assert f.sum() == 50 and not any(_flags(out)[s].any() for s in out if s != "kinect2")
+    # the rule as documented, sample by sample: e > t + se_k * sqrt(se^2 + se_cal^2)
+    i = info["kinect2"]
+    thr = 0.10 + 3.0 * np.sqrt(i.se_m ** 2 + 0.01 ** 2)
+    with np.errstate(invalid="ignore"):
+        np.testing.assert_array_equal(i.flagged, i.deviation_m > thr)
+    assert np.nanmin(thr) > 0.13 and np.isfinite(i.se_m[50:100, w]).all()
+    f0 = _flags(cross_view_pass(res, cals, CrossViewParams(max_dev_m=0.10, max_dev_inferred_m=0.10))[0])["kinect2"]
+    assert f0[50:100, w].all() and f0[150:200, kn].all()
 
 
 def test_bad_calibrations_and_parameters() -> None:
@@ -185,6 +248,9 @@ def test_bad_calibrations_and_parameters() -> None:
         CrossViewParams(min_others=1)
     with pytest.raises(ParameterError, match="consensus"):
         CrossViewParams(consensus="mean")
+    with pytest.raises(ParameterError, match="se_k"):
+        CrossViewParams(se_k=-1.0)
+    assert CrossViewParams().min_others == 3 and CrossViewParams().se_k == 0.0
     assert CleanParams.paper().cross_view.enabled is False
 
 

@@ -16,12 +16,15 @@ For a sensor ``s`` (own raw frames, own labels):
 3. the consensus is the inverse-variance weighted mean of the others that lie within
    ``max(gate_m, gate_k * scale)`` of the others' coordinate-wise median (``consensus =
    "weighted"``; each sensor-joint's scale = its median deviation from the plain median), or
-   that median (``"median"``); at least ``min_others`` others must have the joint and, when
-   weighted, agree (a consensus of one is no consensus);
+   that median (``"median"``); at least ``min_others`` (3) others must have the joint and, when
+   weighted, agree: the median of two others is their midpoint, which cannot out-vote an error
+   in one of them (breakdown point 0), so two agreeing others are not a consensus;
 4. ``e = |own - consensus|`` above ``max_dev_m`` (``max_dev_inferred_m`` for a sample the
    Kinect reported INFERRED) -> ``Reason.CROSS_VIEW``. The thresholds are absolute because the
    target is: a gross error is > 10 cm from the truth, and the consensus itself is off by a
-   few centimetres (its noise), hence the margin;
+   few centimetres (its noise), hence the margin. Optionally (``se_k`` > 0, off by default)
+   each sample's threshold also grows by ``se_k`` standard errors of its consensus (from the
+   weights of the others that formed it, and ``se_cal_m`` for the calibration);
 5. repeated ``rounds`` times, each round's calls left out of the next round's consensus.
    Frames where ``s``'s legs fit the consensus clearly better swapped (align's rule) are
    compared swapped: a leg swap is align's to correct, not an outlier.
@@ -63,11 +66,16 @@ class CrossViewInfo:
         threshold_m: float64 (2, n_joints), the thresholds used for TRACKED (row 0) and
             INFERRED (row 1) samples (NaN: joint not judged).
         flagged: bool (n_frames, n_joints), the CROSS_VIEW calls.
+        se_m: float64 (n_frames, n_joints), the consensus' per-axis standard error of the last
+            round (m, calibration error not included; NaN: not compared or median consensus).
+            With ``se_k`` > 0 a sample's threshold is its row of ``threshold_m`` plus
+            ``se_k * sqrt(se_m**2 + se_cal_m**2)``.
     """
 
     deviation_m: np.ndarray
     threshold_m: np.ndarray
     flagged: np.ndarray
+    se_m: np.ndarray
 
 
 def calibration_clock(cal: Calibration, t_ns: np.ndarray) -> ClockFit:
@@ -110,7 +118,8 @@ def _median_others(x: np.ndarray, ok: np.ndarray, min_others: int) -> np.ndarray
     return med
 
 
-def _weighted_others(x: np.ndarray, ok: np.ndarray, sigma: np.ndarray, params: CrossViewParams) -> np.ndarray:
+def _weighted_others(x: np.ndarray, ok: np.ndarray, sigma: np.ndarray, params: CrossViewParams,
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Inverse-variance weighted mean of the others that agree with their median.
 
     x (m, n, J, 3), ok (m, n, J), sigma (m, J) each other's deviation scale (m). An other
@@ -125,12 +134,18 @@ def _weighted_others(x: np.ndarray, ok: np.ndarray, sigma: np.ndarray, params: C
     w = np.where(inl, 1.0 / np.where(np.isfinite(sig), sig, np.inf) ** 2, 0.0)
     sw = w.sum(axis=0)
     cons = (w[..., None] * np.where(inl[..., None], x, 0.0)).sum(axis=0) / np.where(sw > 0, sw, 1.0)[..., None]
-    # fewer than min_others agreeing others: no consensus there (with two others, they
-    # disagree by more than twice the gate: neither can be believed)
-    cons[inl.sum(axis=0) < params.min_others] = np.nan
-    return cons
+    # fewer than min_others agreeing others: no consensus there (the median of two is their
+    # midpoint: it cannot out-vote an error in one of them, hence the default of three)
+    none = inl.sum(axis=0) < params.min_others
+    cons[none] = np.nan
+    # per-axis variance of the weighted mean: each other's per-axis sigma is its median 3-D
+    # distance / _CHI3_MEDIAN (an isotropic Gaussian), so var = 1 / sum(1 / sigma_axis^2)
+    var = np.where(sw > 0, _CHI3_MEDIAN**-2 / np.where(sw > 0, sw, 1.0), np.nan)
+    var[none] = np.nan
+    return cons, var
 
 
+_CHI3_MEDIAN = 1.5381722  # median of |N(0, I_3)|: sqrt(chi2(3).ppf(0.5))
 _CHUNK = 8192  # frames per chunk of the (others, frames, joints, 3) temporaries
 _EXACT_NS = 1000.0  # a target within 1 us of a sensor frame takes that frame as is (as align's resample)
 
@@ -195,12 +210,16 @@ class Deviation:
         n_cmp: int64 (n_joints,), frames compared per joint.
         residual: float64 (n_frames, n_joints, 3), own - consensus in the reference frame.
         leg_swaps: bool (n_frames,), frames whose legs were compared relabelled.
+        se: float64 (n_frames, n_joints), the consensus' own per-axis standard error (m) from
+            the weights of the others that formed it (weighted consensus; NaN otherwise or
+            where not compared), calibration error not included.
     """
 
     e: np.ndarray
     n_cmp: np.ndarray
     residual: np.ndarray
     leg_swaps: np.ndarray
+    se: np.ndarray
 
 
 def cross_view_deviation(
@@ -267,7 +286,7 @@ def cross_view_deviation(
         swap = np.zeros(n, dtype=bool) if leg_swaps is None or s not in leg_swaps else np.asarray(leg_swaps[s], bool)
         others = [k for k in names if k != s and al[k].n_frames >= 2]
         if n == 0 or len(others) < params.min_others:
-            out[s] = Deviation(e_cl, np.zeros(nj, dtype=np.int64), r_cl, swap)
+            out[s] = Deviation(e_cl, np.zeros(nj, dtype=np.int64), r_cl, swap, np.full((n, nj), np.nan))
             continue
         target = np.rint(clocks[s].to_reference(own.t_ns)).astype(np.int64)
         for k in others:
@@ -278,6 +297,7 @@ def cross_view_deviation(
         # each other's scale in ITS aligned labels (its mirror permutation)
         sg = None if sigma is None else np.stack([sigma[k][idxs[k][0]] for k in others])
         cons = np.empty((n, nj, 3))
+        var = np.full((n, nj), np.nan)  # per-axis variance of the consensus (weighted only)
         for c0 in range(0, n, _CHUNK):  # chunks of frames: the stacked temporaries stay bounded
             c = slice(c0, min(n, c0 + _CHUNK))
             xs, oks = [], []
@@ -288,7 +308,10 @@ def cross_view_deviation(
                 xs.append(xk)
                 oks.append(okk)
             x, ok = np.stack(xs), np.stack(oks)
-            cons[c] = _median_others(x, ok, params.min_others) if sg is None else _weighted_others(x, ok, sg, params)
+            if sg is None:
+                cons[c] = _median_others(x, ok, params.min_others)
+            else:
+                cons[c], var[c] = _weighted_others(x, ok, sg, params)
         own_pos, own_ok, idx = own.positions, own.valid, idxs[s]
         if leg_swaps is None and params.leg_swaps:
             # legs the Kinect swapped in this frame (align would relabel them): compare swapped
@@ -308,9 +331,11 @@ def cross_view_deviation(
         rows = np.arange(n)[:, None]
         e_cl[rows, idx] = e  # back to clean labels (idx is a permutation per frame)
         r_cl[rows, idx] = res
+        se_cl = np.full((n, nj), np.nan)
+        se_cl[rows, idx] = np.sqrt(np.where(cmp_ok, var, np.nan))
         n_cl = np.zeros(nj, dtype=np.int64)
         n_cl[idxs[s][0]] = n_cmp  # joint counts: the mirror permutation (leg swaps are rare)
-        out[s] = Deviation(e_cl, n_cl, r_cl, swap)
+        out[s] = Deviation(e_cl, n_cl, r_cl, swap, se_cl)
     return out
 
 
@@ -319,6 +344,19 @@ def _nanmedian0(x: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return np.nanmedian(x, axis=0)
+
+
+def _calls(e: np.ndarray, se: np.ndarray, inferred: np.ndarray, t: np.ndarray,
+           params: CrossViewParams) -> np.ndarray:
+    """bool (n, J): the samples farther from the consensus than their threshold ``t`` (2, J)
+    (row 0 TRACKED, row 1 INFERRED) plus ``se_k`` x the standard error of the consensus
+    (its per-axis SE ``se`` combined with ``se_cal_m``)."""
+    thr = np.where(inferred, t[1][None], t[0][None])
+    if params.se_k > 0:
+        tot = np.sqrt(np.nan_to_num(se) ** 2 + params.se_cal_m ** 2)
+        thr = thr + params.se_k * tot
+    with np.errstate(invalid="ignore"):
+        return e > thr
 
 
 def cross_view_pass(
@@ -358,6 +396,7 @@ def cross_view_pass(
     nj = len(sks[names[0]].joint_set) if names else 0
     flagged = {s: np.zeros((sks[s].n_frames, nj), dtype=bool) for s in names}
     dev = {s: np.full((sks[s].n_frames, nj), np.nan) for s in names}
+    ses = {s: np.full((sks[s].n_frames, nj), np.nan) for s in names}
     thr = {s: np.full((2, nj), np.nan) for s in names}
     swaps = {s: np.zeros(sks[s].n_frames, dtype=bool) for s in names}
     warn = ""
@@ -385,9 +424,8 @@ def cross_view_pass(
                 t = np.stack([np.maximum(params.max_dev_m, scale), np.maximum(params.max_dev_inferred_m, scale)])
                 t[:, d[s].n_cmp < params.min_frames] = np.nan
                 inferred = sks[s].state != TrackingState.TRACKED
-                with np.errstate(invalid="ignore"):
-                    flagged[s] = judged[s] & (e > np.where(inferred, t[1][None], t[0][None]))
-                dev[s], thr[s] = e, t
+                flagged[s] = judged[s] & _calls(e, d[s].se, inferred, t, params)
+                dev[s], thr[s], ses[s] = e, t, d[s].se
     out: dict[str, Any] = {}
     info: dict[str, CrossViewInfo] = {}
     for s in names:
@@ -416,5 +454,5 @@ def cross_view_pass(
         if warn:
             summ["warnings"] = [*summ.get("warnings", []), warn]
         out[s] = dataclasses.replace(r, skeletons=sk.with_(positions=pos, valid=valid, reason=reason), summary=summ)
-        info[s] = CrossViewInfo(deviation_m=dev[s], threshold_m=thr[s], flagged=f)
+        info[s] = CrossViewInfo(deviation_m=dev[s], threshold_m=thr[s], flagged=f, se_m=ses[s])
     return out, info

@@ -360,8 +360,10 @@ class CrossViewParams:
     ``enabled``: whether the pipeline runs the second pass (clean -> align -> clean
     --cross-view -> align -> fuse); off in the paper configuration. ``k_scale``: > 0 raises a
     threshold to ``k_scale`` x the sensor-joint's median deviation (off: the target, a gross
-    error, is absolute, and the scaled floor cost recall). ``min_others``: other sensors
-    needed for a consensus (>= 2: a consensus of one is no consensus). ``min_frames``: frames
+    error, is absolute, and the scaled floor cost recall). ``min_others``: other sensors that
+    must have the joint and agree for a consensus (>= 2: a consensus of one is no consensus;
+    default 3: the median of two others is their midpoint and cannot out-vote an error in
+    one of them, so with three or four sensors the pass flags nothing or little). ``min_frames``: frames
     compared before a sensor-joint is judged at all. ``max_gap_s``: the others are
     interpolated over gaps up to this long (align's rule). ``rounds``: repeat, leaving the
     previous round's calls out of the consensus. ``subtract_offset``: remove each sensor-
@@ -370,14 +372,18 @@ class CrossViewParams:
     consensus clearly better (align's rule and thresholds, ``FacingParams``).
     ``consensus``: ``"median"`` of the others, or ``"weighted"``: the inverse-variance mean
     (each other's variance = its median deviation from the median, squared) of the others
-    within ``max(gate_m, gate_k * its scale)`` of their median.
+    within ``max(gate_m, gate_k * its scale)`` of their median. ``se_k``: > 0 raises each
+    sample's threshold by ``se_k`` x the standard error of its consensus (per axis, from the
+    weights of the others that formed it, combined with ``se_cal_m`` for the calibration;
+    weighted consensus only); off: measured, it moves along the same precision/recall
+    trade-off as the thresholds (docs/clean.md).
     """
 
     enabled: bool = True
     max_dev_m: float = 0.15
     max_dev_inferred_m: float = 0.115
     k_scale: float = 0.0
-    min_others: int = 2
+    min_others: int = 3
     min_frames: int = 30
     max_gap_s: float = 0.1
     rounds: int = 2
@@ -386,8 +392,12 @@ class CrossViewParams:
     consensus: str = "weighted"
     gate_m: float = 0.10
     gate_k: float = 3.0
+    se_k: float = 0.0
+    se_cal_m: float = 0.0075
 
     def __post_init__(self) -> None:
+        if not (self.se_k >= 0 and self.se_cal_m >= 0):
+            raise _bad("cross_view.se_k/se_cal_m", (self.se_k, self.se_cal_m), "must be >= 0")
         if not (self.max_dev_m > 0 and self.max_dev_inferred_m > 0):
             raise _bad("cross_view.max_dev_m/max_dev_inferred_m", (self.max_dev_m, self.max_dev_inferred_m),
                        "must be > 0 m")
