@@ -469,18 +469,20 @@ def compose_clocks(a: ClockFit, b: ClockFit, host_t_ns: np.ndarray, via: str) ->
 
 
 SUSPECT_SIGMA_RATIO = 1.5  # residual scale vs the median of the other fits
+SUSPECT_SIGMA_EXCESS_M = 0.01  # ... and above it by this much (noise-free data: ratios of mm)
 
 
 def _suspect_fits(fits: dict[str, RigidFit]) -> set[str]:
     """Sensors whose robust residual scale is far above the others' (a wrong clock alias, a
-    wrong mirror decision or another subject leave ~2x), each with a warning; needs >= 3 fits.
+    wrong mirror decision or another subject leave ~2x, centimetres more), each with a warning;
+    needs >= 3 fits.
     On the simulator the residual scales of one session lie within ~1.25x of their median."""
     if len(fits) < 3:
         return set()
     out = set()
     for s, f in fits.items():
         others = float(np.median([g.sigma_m for k, g in fits.items() if k != s]))
-        if f.sigma_m > SUSPECT_SIGMA_RATIO * others:
+        if f.sigma_m > SUSPECT_SIGMA_RATIO * others and f.sigma_m - others > SUSPECT_SIGMA_EXCESS_M:
             log.warning("%s: its fit's residual scale %.1f cm is %.1fx the other sensors' (%.1f cm): check its "
                         "clock, facing and subject (summary: suspect_fit)", s, f.sigma_m * 100, f.sigma_m / others,
                         others * 100)
