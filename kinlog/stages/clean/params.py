@@ -319,7 +319,7 @@ class PhaseParams:
     min_cycles: int = 4
     mirror: bool = True
     coverage: float = 0.5
-    mirror_floor_m: float = 0.115
+    mirror_floor_m: float = 0.12
     mirror_min_pairs: int = 30
     mirror_max_gap_m: float = 0.08
     mirror_solo_coverage: float = 0.9
