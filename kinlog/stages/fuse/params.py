@@ -25,6 +25,11 @@ def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
         raise ParameterError(msg)
 
 
+def _at_least(name: str, value: int, lo: int) -> None:
+    if value < lo:
+        raise ParameterError(f"fuse parameter {name} must be >= {lo}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class ConfidenceParams:
     """Weights from the Kinect tracking state (method ``confidence``; also the variance inflation
@@ -82,9 +87,7 @@ class ConsensusParams:
         if self.two_sensors not in ("keep", "state"):
             msg = f"fuse parameter consensus.two_sensors must be 'keep' or 'state', got {self.two_sensors!r}"
             raise ParameterError(msg)
-        if self.min_sensors < 3:
-            msg = f"fuse parameter consensus.min_sensors must be >= 3, got {self.min_sensors!r}"
-            raise ParameterError(msg)
+        _at_least("consensus.min_sensors", self.min_sensors, 3)
 
 
 @dataclass(frozen=True)
@@ -159,12 +162,8 @@ class CvSmootherParams:
             msg = f"fuse parameter kinlog.cv.r_source must be one of {', '.join(R_SOURCES)}; got {self.r_source!r}"
             raise ParameterError(msg)
         _positive("kinlog.cv.r_prior_frames", float(self.r_prior_frames))
-        if self.r_every_frames < 1:
-            msg = f"fuse parameter kinlog.cv.r_every_frames must be >= 1, got {self.r_every_frames!r}"
-            raise ParameterError(msg)
-        if self.lam_steps_per_octave < 1:
-            msg = f"fuse parameter kinlog.cv.lam_steps_per_octave must be >= 1, got {self.lam_steps_per_octave!r}"
-            raise ParameterError(msg)
+        _at_least("kinlog.cv.r_every_frames", self.r_every_frames, 1)
+        _at_least("kinlog.cv.lam_steps_per_octave", self.lam_steps_per_octave, 1)
         if not 0 <= self.half_window <= 30:
             msg = f"fuse parameter kinlog.cv.half_window must be in 0..30, got {self.half_window!r}"
             raise ParameterError(msg)
@@ -172,9 +171,7 @@ class CvSmootherParams:
                      "r_trunk", "r_arm", "r_hand", "r_knee", "r_foot"):
             _positive(f"kinlog.cv.{name}", float(getattr(self, name)))
         for name, lo in (("bone_window_frames", 1), ("bone_min_samples", 1), ("bone_iterations", 0)):
-            if getattr(self, name) < lo:
-                msg = f"fuse parameter kinlog.cv.{name} must be >= {lo}, got {getattr(self, name)!r}"
-                raise ParameterError(msg)
+            _at_least(f"kinlog.cv.{name}", getattr(self, name), lo)
 
     def q(self) -> tuple[float, ...]:
         """q per class, in the order of :data:`kinlog.stages.fuse.smoother.CLASSES`."""
@@ -266,15 +263,9 @@ class KinlogParams:
             msg = (f"fuse parameter kinlog.smooth_order must be in 0..smooth_frames-2 "
                    f"({self.smooth_frames - 2}), got {self.smooth_order!r}")
             raise ParameterError(msg)
-        if self.window_frames < 2:
-            msg = f"fuse parameter kinlog.window_frames must be >= 2, got {self.window_frames!r}"
-            raise ParameterError(msg)
-        if self.update_every < 1:
-            msg = f"fuse parameter kinlog.update_every must be >= 1, got {self.update_every!r}"
-            raise ParameterError(msg)
-        if self.min_pair_samples < 2:
-            msg = f"fuse parameter kinlog.min_pair_samples must be >= 2, got {self.min_pair_samples!r}"
-            raise ParameterError(msg)
+        _at_least("kinlog.window_frames", self.window_frames, 2)
+        _at_least("kinlog.update_every", self.update_every, 1)
+        _at_least("kinlog.min_pair_samples", self.min_pair_samples, 2)
         _positive("kinlog.prior_var_m2", self.prior_var_m2)
         _positive("kinlog.prior_weight", self.prior_weight)
         _positive("kinlog.shrink_samples", float(self.shrink_samples), allow_zero=True)
