@@ -39,7 +39,8 @@ from kinlog.stages.align.params import (
 )
 from kinlog.stages.align.resample import dropped_frames, nominal_period_ns, resample
 from kinlog.stages.align.rigid import RigidFit, fit_rigid
-from kinlog.stages.align.timesync import ClockFit, estimate_clock, identity_clock
+from kinlog.stages.align.timesync import ClockFit, calibration_clock, estimate_clock, identity_clock
+from kinlog.stages.robust import masked_median
 from kinlog.types import Calibration, Correction, Reason, RigidTransform, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
@@ -193,20 +194,11 @@ def _consensus(views: dict[str, tuple[np.ndarray, np.ndarray]], exclude: str) ->
     if len(others) < 2:
         return np.full((n, n_sel, 3), np.nan), len(others)
     med = np.empty((n, n_sel, 3))
-    top = len(others) - 1
     for c0 in range(0, n, _CHUNK):  # chunks of frames: the stacked temporaries stay bounded
         c1 = min(n, c0 + _CHUNK)
-        ok = np.stack([v[c0:c1] & np.isfinite(p[c0:c1]).all(axis=2) for p, v in others])
-        stack = np.stack([p[c0:c1] for p, _v in others])
-        stack[~ok] = np.nan
-        n_ok = ok.sum(axis=0)  # (chunk, n_sel)
-        # median over the few sensors without np.nanmedian (slow: masked arrays): NaN sorts
-        # last, so the valid values are the first n_ok of the sorted stack
-        srt = np.sort(stack, axis=0)
-        lo = np.clip((n_ok - 1) // 2, 0, top)[None, ..., None]
-        hi = np.clip(n_ok // 2, 0, top)[None, ..., None]
-        mc = 0.5 * (np.take_along_axis(srt, lo, axis=0)[0] + np.take_along_axis(srt, hi, axis=0)[0])
-        mc[n_ok < 2] = np.nan  # one other sensor is no consensus
+        ok = np.stack([v[c0:c1] & np.isfinite(p[c0:c1]).all(axis=2) for p, v in others], axis=1)
+        mc = masked_median(np.stack([p[c0:c1] for p, _v in others], axis=1), ok)
+        mc[ok.sum(axis=1) < 2] = np.nan  # one other sensor is no consensus
         med[c0:c1] = mc
     return med, len(others)
 
@@ -259,7 +251,7 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
     for s in sensors[1:]:
         cal = (calibrations or {}).get(s)
         if use_calibration_clocks and cal is not None:
-            clocks[s] = _given_clock(cal, native[s])
+            clocks[s] = calibration_clock(cal, native[s].t_ns)
             continue
         try:
             clocks[s] = estimate_clock(native[ref], native[s], params.timesync, max_gap_s=params.resample.max_gap_s)
@@ -488,21 +480,6 @@ def _suspect_fits(fits: dict[str, RigidFit]) -> set[str]:
                         others * 100)
             out.add(s)
     return out
-
-
-def _given_clock(cal: Calibration, sk: Skeletons) -> ClockFit:
-    """A calibration's clock fit, in the ClockFit form (t0 from ``extra["clock_t0_ns"]``)."""
-    extra = cal.extra or {}
-    t0 = extra.get("clock_t0_ns")
-    t0_ns = int(t0) if t0 is not None and np.isfinite(t0) else (int(sk.t_ns[0]) if sk.n_frames else 0)
-
-    def fnum(key: str) -> float:
-        v = extra.get(key)
-        return float(v) if v is not None else float("nan")
-
-    return ClockFit(int(cal.clock_offset_ns), float(cal.clock_drift), t0_ns, float(cal.clock_offset_std_ns),
-                    fnum("clock_drift_std"), fnum("clock_peak_corr"), fnum("clock_peak_margin"),
-                    method="calibration")
 
 
 def _num(v: float) -> float | None:

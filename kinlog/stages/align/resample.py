@@ -10,6 +10,8 @@ rejected the joint, ``Reason.MISSING`` outside the sensor's recording.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from kinlog.stages.align.timesync import ClockFit
@@ -35,6 +37,81 @@ def dropped_frames(t_ns: np.ndarray, period_ns: float | None = None) -> int:
     return int(np.clip(k - 1, 0, None).sum())
 
 
+class Geometry(NamedTuple):
+    """Where reference times fall among a sensor's frames (:func:`frame_geometry`).
+
+    ts, q: float64 sensor host times of its frames and of the reference times, relative to
+    the clock's t0; il, ir: the frames before (at) and after each reference time; inside:
+    within the sensor's recording; hit_l, hit_r: within 1 us of frame il / ir.
+    """
+
+    ts: np.ndarray
+    q: np.ndarray
+    il: np.ndarray
+    ir: np.ndarray
+    inside: np.ndarray
+    hit_l: np.ndarray
+    hit_r: np.ndarray
+
+
+def frame_geometry(t_ns: np.ndarray, clock: ClockFit, ref_t_ns: np.ndarray) -> Geometry:
+    """The sensor frames (host times ``t_ns``) around each reference time of ``ref_t_ns``."""
+    ts = (np.asarray(t_ns, dtype=np.int64) - clock.t0_ns).astype(np.float64)
+    q = clock.to_host_rel(np.asarray(ref_t_ns, dtype=np.int64))
+    n = ts.size
+    i = np.searchsorted(ts, q, side="right") - 1  # last sensor frame at or before q
+    inside = (q >= ts[0] - _EXACT_NS) & (q <= ts[-1] + _EXACT_NS)
+    il = np.clip(i, 0, n - 1)
+    ir = np.clip(i + 1, 0, n - 1)
+    return Geometry(ts, q, il, ir, inside, np.abs(q - ts[il]) <= _EXACT_NS, np.abs(ts[ir] - q) <= _EXACT_NS)
+
+
+def valid_brackets(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """int32 (n, J) per frame and joint: the last valid frame at or before it (-1 if none) and
+    the first at or after it (n if none)."""
+    n = valid.shape[0]
+    idx = np.broadcast_to(np.arange(n, dtype=np.int32)[:, None], valid.shape)
+    prev = np.maximum.accumulate(np.where(valid, idx, np.int32(-1)), axis=0)
+    nxt = np.minimum.accumulate(np.where(valid, idx, np.int32(n))[::-1], axis=0)[::-1]
+    return prev, nxt
+
+
+def interpolate(positions: np.ndarray, valid: np.ndarray, brackets: tuple[np.ndarray, np.ndarray], geo: Geometry,
+                gap_ns: float, rows: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+    """The joints at the geometry's reference times ``rows``: linear between the nearest valid
+    samples before and after when those are at most ``gap_ns`` apart, a valid sample itself on
+    an exact hit. positions float64 (n, J, 3), valid bool (n, J) (finite where True),
+    brackets = :func:`valid_brackets` (valid). Returns (float64 (m, J, 3) NaN where missing,
+    bool (m, J))."""
+    prev, nxt = brackets
+    ts, q = geo.ts, geo.q[rows]
+    il, ir, inside = geo.il[rows], geo.ir[rows], geo.inside[rows]
+    n, nj = valid.shape
+    pp = prev[il]
+    nx = np.where((il + 1 <= n - 1)[:, None], nxt[np.clip(il + 1, 0, n - 1)], n)
+    pc = np.clip(pp, 0, n - 1)
+    nc = np.clip(nx, 0, n - 1)
+    span = ts[nc] - ts[pc]
+    ok = (pp >= 0) & (nx < n) & (span <= gap_ns) & inside[:, None]
+    a = np.where(span > 0, (q[:, None] - ts[pc]) / np.where(span > 0, span, 1.0), 0.0)
+    cols = np.arange(nj)
+    p0 = positions[pc, cols]
+    out = positions[nc, cols]
+    out -= p0
+    out *= a[..., None]
+    out += p0
+    # exact hits of valid samples take the sample itself (only the hit rows are touched)
+    for hit, k in ((geo.hit_l[rows], il), (geo.hit_r[rows], ir)):
+        hr = np.flatnonzero(hit & inside)
+        if hr.size == 0:
+            continue
+        use = valid[k[hr]]
+        out[hr] = np.where(use[..., None], positions[k[hr]], out[hr])
+        ok[hr] |= use
+    out[~ok] = np.nan
+    return out, ok
+
+
 def resample(sk: Skeletons, ref_t_ns: np.ndarray, clock: ClockFit, max_gap_s: float, *,
              exact: bool = False) -> Skeletons:
     """``sk`` on the reference timeline ``ref_t_ns`` (int64 (m,)), still in the sensor's frame.
@@ -47,57 +124,22 @@ def resample(sk: Skeletons, ref_t_ns: np.ndarray, clock: ClockFit, max_gap_s: fl
     m, nj = ref_t_ns.size, sk.n_joints
     if exact:
         return sk.with_(t_ns=ref_t_ns.copy())
-    ts = (sk.t_ns - clock.t0_ns).astype(np.float64)
-    q = clock.to_host_rel(ref_t_ns)
-    n = ts.size
+    geo = frame_geometry(sk.t_ns, clock, ref_t_ns)
+    ts, il, ir, inside, hit_l, hit_r = geo.ts, geo.il, geo.ir, geo.inside, geo.hit_l, geo.hit_r
     gap_ns = max_gap_s * 1e9
-    i = np.searchsorted(ts, q, side="right") - 1  # last sensor frame at or before q
-    inside = (q >= ts[0] - _EXACT_NS) & (q <= ts[-1] + _EXACT_NS)
-    il = np.clip(i, 0, n - 1)
-    ir = np.clip(i + 1, 0, n - 1)
-    hit_l = np.abs(q - ts[il]) <= _EXACT_NS
-    hit_r = np.abs(ts[ir] - q) <= _EXACT_NS
-    near = np.where(np.abs(q - ts[il]) <= np.abs(ts[ir] - q), il, ir)
-
+    near = np.where(np.abs(geo.q - ts[il]) <= np.abs(ts[ir] - geo.q), il, ir)
     valid = sk.valid & np.isfinite(sk.positions).all(axis=2)
-    idx = np.broadcast_to(np.arange(n, dtype=np.int32)[:, None], (n, nj))
-    prev = np.maximum.accumulate(np.where(valid, idx, np.int32(-1)), axis=0)  # last valid at or before
-    nxt = np.minimum.accumulate(np.where(valid, idx, np.int32(n))[::-1], axis=0)[::-1]  # first valid at or after
-    del idx
+    brackets = valid_brackets(valid)
 
     pos = np.empty((m, nj, 3))
     ok = np.empty((m, nj), dtype=bool)
     reason = np.empty((m, nj), dtype=np.uint8)
     frame_gap = (ts[ir] - ts[il]) > gap_ns
-    cols = np.arange(nj)
     # chunks of reference frames: the (frames, joints, 3) temporaries stay bounded on long sessions
     for c0 in range(0, m, _CHUNK):
         c1 = min(m, c0 + _CHUNK)
-        ilc, irc, inc = il[c0:c1], ir[c0:c1], inside[c0:c1]
-        pp = prev[ilc]  # (chunk, nj)
-        nx = nxt[np.clip(ilc + 1, 0, n - 1)]
-        nx = np.where((ilc + 1 <= n - 1)[:, None], nx, n)
-        have = (pp >= 0) & (nx < n)
-        pc = np.clip(pp, 0, n - 1)
-        nc = np.clip(nx, 0, n - 1)
-        span = ts[nc] - ts[pc]
-        okc = have & (span <= gap_ns) & inc[:, None]
-        a = np.where(span > 0, (q[c0:c1, None] - ts[pc]) / np.where(span > 0, span, 1.0), 0.0)
-        p0 = sk.positions[pc, cols]
-        pc_pos = sk.positions[nc, cols]
-        pc_pos -= p0
-        pc_pos *= a[..., None]
-        pc_pos += p0
-        # exact hits of valid samples take the sample itself (only the hit rows are touched)
-        for hit, k in ((hit_l[c0:c1], ilc), (hit_r[c0:c1], irc)):
-            rows = np.flatnonzero(hit & inc)
-            if rows.size == 0:
-                continue
-            use = valid[k[rows]]
-            pc_pos[rows] = np.where(use[..., None], sk.positions[k[rows]], pc_pos[rows])
-            okc[rows] |= use
-        pc_pos[~okc] = np.nan
-        pos[c0:c1] = pc_pos
+        inc = inside[c0:c1]
+        pos[c0:c1], okc = interpolate(sk.positions, valid, brackets, geo, gap_ns, slice(c0, c1))
         ok[c0:c1] = okc
 
         near_reason = sk.reason[near[c0:c1]]

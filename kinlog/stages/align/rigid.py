@@ -16,10 +16,9 @@ import numpy as np
 
 from kinlog.errors import StageError
 from kinlog.stages.align.params import RigidParams
+from kinlog.stages.robust import CHI3_MEDIAN
 from kinlog.types import RigidTransform
 
-# median of the norm of a 3D isotropic Gaussian with unit per-coordinate sigma (chi, 3 dof)
-_CHI3_MEDIAN = 1.5381722
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,13 +197,13 @@ def fit_rigid(src: np.ndarray, dst: np.ndarray, params: RigidParams, *, name: st
     it = 0
     for it in range(1, params.max_iter + 1):
         r = _residual_norms(src, dst, tf, off)
-        sigma = float(np.median(r)) / _CHI3_MEDIAN
+        sigma = float(np.median(r)) / CHI3_MEDIAN
         kind = params.robust if it > 3 or params.robust == "none" else "huber"
         if grp is not None and params.joint_weights:
             # heteroscedastic TLS: each joint weighted by its inverse noise variance (robust
             # per-joint scale), and the robust cut-off applied in each joint's own units
             sj = np.array([np.median(r[grp == g]) if np.any(grp == g) else np.median(r) for g in range(n_groups)])
-            sj = np.clip(sj / _CHI3_MEDIAN, 0.3 * sigma, 3.0 * sigma)
+            sj = np.clip(sj / CHI3_MEDIAN, 0.3 * sigma, 3.0 * sigma)
             w = _weights(r / sj[grp] * sigma, sigma, kind, params.robust_k) * (sigma / sj[grp]) ** 2
         else:
             w = _weights(r, sigma, kind, params.robust_k)
@@ -219,7 +218,7 @@ def fit_rigid(src: np.ndarray, dst: np.ndarray, params: RigidParams, *, name: st
         if dr < params.tol and it > 3:
             break
     r = _residual_norms(src, dst, tf, off)
-    sigma = float(np.median(r)) / _CHI3_MEDIAN
+    sigma = float(np.median(r)) / CHI3_MEDIAN
     # what determines the rotation: the points, or with joint offsets their motion
     spread, _axes = _spread(src, w)
     motion = _spread(_joint_centred(src, grp, w, n_groups), w)[0] if grp is not None else spread

@@ -33,7 +33,7 @@ from scipy import fft as sp_fft
 from kinlog.errors import StageError
 from kinlog.joints import JointSet, role
 from kinlog.stages.align.params import TimeSyncParams
-from kinlog.types import Skeletons, TrackingState
+from kinlog.types import Calibration, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
 
@@ -269,6 +269,22 @@ class _Tracked:
         d = np.linalg.norm(self.positions[:, a] - self.positions[:, b], axis=2)
         d[~(self.ok[:, a] & self.ok[:, b])] = np.nan
         return d
+
+
+def calibration_clock(cal: Calibration, t_ns: np.ndarray) -> ClockFit:
+    """A calibration's clock (``clock_offset_ns``, ``clock_drift`` and their errors) as a
+    ClockFit; t0 = ``extra["clock_t0_ns"]``, else the first of the sensor's timestamps ``t_ns``."""
+    extra = cal.extra or {}
+    t0 = extra.get("clock_t0_ns")
+    t0_ns = int(t0) if t0 is not None and np.isfinite(t0) else (int(t_ns[0]) if len(t_ns) else 0)
+
+    def fnum(key: str) -> float:
+        v = extra.get(key)
+        return float(v) if v is not None else float("nan")
+
+    return ClockFit(int(cal.clock_offset_ns), float(cal.clock_drift), t0_ns, float(cal.clock_offset_std_ns),
+                    fnum("clock_drift_std"), fnum("clock_peak_corr"), fnum("clock_peak_margin"),
+                    method="calibration")
 
 
 def estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, *, max_gap_s: float = 0.1) -> ClockFit:

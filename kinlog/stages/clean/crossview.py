@@ -48,8 +48,10 @@ import numpy as np
 from kinlog.errors import ParameterError
 from kinlog.stages.align.facing import leg_swap_frames
 from kinlog.stages.align.params import FacingParams
-from kinlog.stages.align.timesync import ClockFit
+from kinlog.stages.align.resample import Geometry, frame_geometry, interpolate, valid_brackets
+from kinlog.stages.align.timesync import ClockFit, calibration_clock
 from kinlog.stages.clean.params import CrossViewParams
+from kinlog.stages.robust import CHI3_MEDIAN, masked_median
 from kinlog.types import Calibration, Reason, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
@@ -78,14 +80,6 @@ class CrossViewInfo:
     se_m: np.ndarray
 
 
-def calibration_clock(cal: Calibration, t_ns: np.ndarray) -> ClockFit:
-    """The clock of a calibration as a ClockFit (t0 = ``extra["clock_t0_ns"]``, else the first
-    timestamp of ``t_ns``): host -> reference time, as align used it."""
-    t0 = (cal.extra or {}).get("clock_t0_ns")
-    t0_ns = int(t0) if t0 is not None and np.isfinite(t0) else (int(t_ns[0]) if len(t_ns) else 0)
-    return ClockFit(int(cal.clock_offset_ns), float(cal.clock_drift), t0_ns, method="calibration")
-
-
 def label_index(n_frames: int, js_mirror: np.ndarray, js_leg_mirror: np.ndarray, mirrored: bool,
                 leg_swaps: np.ndarray | None) -> np.ndarray:
     """int64 (n_frames, n_joints): ``idx[i, k]`` = the clean-label joint that is joint ``k`` of
@@ -102,19 +96,8 @@ def label_index(n_frames: int, js_mirror: np.ndarray, js_leg_mirror: np.ndarray,
 def _median_others(x: np.ndarray, ok: np.ndarray, min_others: int) -> np.ndarray:
     """Coordinate-wise median over axis 0 of the valid entries: x (m, n, J, 3), ok (m, n, J);
     NaN where fewer than ``min_others`` are valid."""
-    m = x.shape[0]
-    # odd-even transposition sort over the few sensors (elementwise min/max: much faster than
-    # np.sort along a short strided axis); invalid entries are +inf, so they sort last
-    rows = [np.where(ok[i][..., None], x[i], np.inf) for i in range(m)]
-    for step in range(m):
-        for i in range(step % 2, m - 1, 2):
-            rows[i], rows[i + 1] = np.minimum(rows[i], rows[i + 1]), np.maximum(rows[i], rows[i + 1])
-    srt = np.stack(rows)
-    n_ok = ok.sum(axis=0)
-    lo = np.clip((n_ok - 1) // 2, 0, m - 1)[None, ..., None]
-    hi = np.clip(n_ok // 2, 0, m - 1)[None, ..., None]
-    med = 0.5 * (np.take_along_axis(srt, lo, axis=0)[0] + np.take_along_axis(srt, hi, axis=0)[0])
-    med[n_ok < min_others] = np.nan
+    med = masked_median(np.moveaxis(x, 0, -3), np.moveaxis(ok, 0, -2))
+    med[ok.sum(axis=0) < min_others] = np.nan
     return med
 
 
@@ -139,65 +122,13 @@ def _weighted_others(x: np.ndarray, ok: np.ndarray, sigma: np.ndarray, params: C
     none = inl.sum(axis=0) < params.min_others
     cons[none] = np.nan
     # per-axis variance of the weighted mean: each other's per-axis sigma is its median 3-D
-    # distance / _CHI3_MEDIAN (an isotropic Gaussian), so var = 1 / sum(1 / sigma_axis^2)
-    var = np.where(sw > 0, _CHI3_MEDIAN**-2 / np.where(sw > 0, sw, 1.0), np.nan)
+    # distance / CHI3_MEDIAN (an isotropic Gaussian), so var = 1 / sum(1 / sigma_axis^2)
+    var = np.where(sw > 0, CHI3_MEDIAN**-2 / np.where(sw > 0, sw, 1.0), np.nan)
     var[none] = np.nan
     return cons, var
 
 
-_CHI3_MEDIAN = 1.5381722  # median of |N(0, I_3)|: sqrt(chi2(3).ppf(0.5))
 _CHUNK = 8192  # frames per chunk of the (others, frames, joints, 3) temporaries
-_EXACT_NS = 1000.0  # a target within 1 us of a sensor frame takes that frame as is (as align's resample)
-
-
-def _geometry(t_ns: np.ndarray, clock: ClockFit, target_ref_ns: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Where reference times fall among a sensor's frames: (ts, q, il, ir, inside, hit_l, hit_r),
-    ts/q float64 sensor host times relative to the clock's t0, il/ir the frames before/after."""
-    ts = (np.asarray(t_ns, dtype=np.int64) - clock.t0_ns).astype(np.float64)
-    q = clock.to_host_rel(target_ref_ns)
-    n = ts.size
-    i = np.searchsorted(ts, q, side="right") - 1
-    inside = (q >= ts[0] - _EXACT_NS) & (q <= ts[-1] + _EXACT_NS)
-    il = np.clip(i, 0, n - 1)
-    ir = np.clip(i + 1, 0, n - 1)
-    return ts, q, il, ir, inside, np.abs(q - ts[il]) <= _EXACT_NS, np.abs(ts[ir] - q) <= _EXACT_NS
-
-
-def _bracket(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame and joint, the last valid frame at or before it and the first at or after
-    (int32 (n, J); -1 / n where none)."""
-    n = valid.shape[0]
-    idx = np.broadcast_to(np.arange(n, dtype=np.int32)[:, None], valid.shape)
-    prev = np.maximum.accumulate(np.where(valid, idx, np.int32(-1)), axis=0)
-    nxt = np.minimum.accumulate(np.where(valid, idx, np.int32(n))[::-1], axis=0)[::-1]
-    return prev, nxt
-
-
-def _interp(pos: np.ndarray, valid: np.ndarray, prev: np.ndarray, nxt: np.ndarray, geo: tuple[np.ndarray, ...],
-            gap_ns: float) -> tuple[np.ndarray, np.ndarray]:
-    """A sensor's joints at the geometry's reference times: linear between the nearest valid
-    samples before and after when at most ``gap_ns`` apart, the sample itself on an exact hit
-    (align's ``resample`` rule, positions only). Returns (float64 (m, J, 3), bool (m, J))."""
-    ts, q, il, ir, inside, hit_l, hit_r = geo
-    n, nj = valid.shape
-    pp = prev[il]
-    nx = np.where((il + 1 <= n - 1)[:, None], nxt[np.minimum(il + 1, n - 1)], n)
-    pc = np.clip(pp, 0, n - 1)
-    nc = np.clip(nx, 0, n - 1)
-    span = ts[nc] - ts[pc]
-    ok = (pp >= 0) & (nx < n) & (span <= gap_ns) & inside[:, None]
-    a = np.where(span > 0, (q[:, None] - ts[pc]) / np.where(span > 0, span, 1.0), 0.0)
-    cols = np.arange(nj)
-    p0 = pos[pc, cols]
-    out = p0 + a[..., None] * (pos[nc, cols] - p0)
-    for hit, k in ((hit_l, il), (hit_r, ir)):
-        rows = np.flatnonzero(hit & inside)
-        if rows.size:
-            use = valid[k[rows]]
-            out[rows] = np.where(use[..., None], pos[k[rows]], out[rows])
-            ok[rows] |= use
-    out[~ok] = np.nan
-    return out, ok
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -230,7 +161,7 @@ def cross_view_deviation(
     leg_swaps: dict[str, np.ndarray] | None = None,
     exclude: dict[str, np.ndarray] | None = None,
     sigma: dict[str, np.ndarray] | None = None,
-    cache: dict[tuple[str, str], tuple[np.ndarray, ...]] | None = None,
+    cache: dict[tuple[str, str], Geometry] | None = None,
 ) -> dict[str, Deviation]:
     """Deviation of each sensor's joint-frames from the other sensors' consensus.
 
@@ -291,9 +222,9 @@ def cross_view_deviation(
         target = np.rint(clocks[s].to_reference(own.t_ns)).astype(np.int64)
         for k in others:
             if k not in brackets:
-                brackets[k] = _bracket(as_other[k].valid)
+                brackets[k] = valid_brackets(as_other[k].valid)
             if (k, s) not in geometry:
-                geometry[(k, s)] = _geometry(as_other[k].t_ns, clocks[k], target)
+                geometry[(k, s)] = frame_geometry(as_other[k].t_ns, clocks[k], target)
         # each other's scale in ITS aligned labels (its mirror permutation)
         sg = None if sigma is None else np.stack([sigma[k][idxs[k][0]] for k in others])
         cons = np.empty((n, nj, 3))
@@ -302,9 +233,8 @@ def cross_view_deviation(
             c = slice(c0, min(n, c0 + _CHUNK))
             xs, oks = [], []
             for k in others:
-                g = geometry[(k, s)]
-                xk, okk = _interp(as_other[k].positions, as_other[k].valid, *brackets[k],
-                                  (g[0], *(a[c] for a in g[1:])), params.max_gap_s * 1e9)
+                xk, okk = interpolate(as_other[k].positions, as_other[k].valid, brackets[k], geometry[(k, s)],
+                                      params.max_gap_s * 1e9, c)
                 xs.append(xk)
                 oks.append(okk)
             x, ok = np.stack(xs), np.stack(oks)
@@ -408,7 +338,7 @@ def cross_view_pass(
         judged = {s: sks[s].valid & ~results[s].unusable[None] for s in names}
         # round 0: the plain median; it gives each sensor-joint's scale (the weights) and the
         # frames to compare with the legs relabelled
-        cache: dict[tuple[str, str], tuple[np.ndarray, ...]] = {}
+        cache: dict[tuple[str, str], Geometry] = {}
         d0 = cross_view_deviation(sks, calibrations, params, leg_swaps=leg_swaps, cache=cache)
         swaps = {s: d0[s].leg_swaps for s in names}
         sigma = None
