@@ -289,11 +289,12 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
     legs = np.flatnonzero(js.leg_mirror != np.arange(len(js)))
     rounds = params.facing.leg_swap_rounds if params.facing.detect_leg_swaps and len(sensors) >= 3 else 0
     dirty: set[str] = set()  # sensors relabelled in the last round
+    last: dict[str, tuple[RigidTransform, RigidFit, str]] = {}  # the last round's direct fits
     for rnd in range(rounds + 1):
         # a fit whose two inputs did not change since the last round is the same fit
-        keep = {} if rnd == 0 or ref in dirty else {s: (transforms[s], fits[s], methods[s]) for s in fits
-                                                    if s not in dirty and "-via:" not in methods[s]}
+        keep = {} if ref in dirty else {s: v for s, v in last.items() if s not in dirty}
         transforms, fits, methods = _fit_all(rs, ref, sensors, params.rigid, given, given_method, keep)
+        last = {s: (transforms[s], fits[s], methods[s]) for s in fits if "-via:" not in methods[s]}
         dirty = set()
         if rnd == rounds:
             break
