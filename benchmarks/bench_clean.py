@@ -28,7 +28,6 @@ from kinlog.stages.clean import CleanParams, clean_session  # noqa: E402
 from kinlog.stages.clean.kmeans import kmeans_batched, kmeanspp_init  # noqa: E402
 from kinlog.types import Correction, Reason  # noqa: E402
 
-
 CLOCK = time.process_time  # CPU time of this process: the shared machine's load does not count
 
 
@@ -210,7 +209,6 @@ MIXES = {
 
 def accuracy(seeds: list[int], duration: float) -> list[dict]:
     from kinlog.adapters.simulate import FaultConfig, SimConfig, simulate
-
     from kinlog.errors import StageError
     from kinlog.stages.align import AlignParams, align_session
     from kinlog.stages.clean import cross_view_pass

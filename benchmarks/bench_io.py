@@ -28,8 +28,7 @@ def main(quiet: bool = False) -> list[dict]:
     from mcap_protobuf.decoder import DecoderFactory
     from mcap_protobuf.writer import Writer
 
-    from kinlog.io import McapOut, Provenance, read_raw
-    from kinlog.io import codec
+    from kinlog.io import McapOut, Provenance, codec, read_raw
 
     raws = synthetic_raws()
     from kinlog.schemas import kinlog_pb2 as pb

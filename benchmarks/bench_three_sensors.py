@@ -20,12 +20,13 @@ import warnings
 from dataclasses import replace
 
 import numpy as np
-
 from _common import verdict
 
 
 def session(seed: int, n_sensors: int, duration: float, two_others: str | None) -> dict | None:
     """Figures of one simulated session, or None when align refuses it."""
+    from bench_clean import score
+
     from kinlog.adapters.simulate import FaultConfig, SimConfig, simulate
     from kinlog.adapters.simulate.config import RigConfig
     from kinlog.errors import StageError
@@ -34,8 +35,6 @@ def session(seed: int, n_sensors: int, duration: float, two_others: str | None) 
     from kinlog.stages.align import AlignParams, align_session
     from kinlog.stages.clean import CleanParams, clean_session, cross_view_pass
     from kinlog.stages.fuse import FuseParams, fuse
-
-    from bench_clean import score
 
     short = duration < 5.0
     faults = FaultConfig.from_names("all,-clock") if short else FaultConfig()

@@ -44,7 +44,7 @@ def run_one(path: Path, quick: bool) -> tuple[list[dict], str | None, float]:
         # imported under its own name (benchmarks/ is on sys.path), so worker processes can
         # unpickle the functions it hands them
         mod = importlib.import_module(path.stem)
-        main = getattr(mod, "main")
+        main = mod.main
         kwargs = {"quick": True} if quick and "quick" in inspect.signature(main).parameters else {}
         rows = main(**kwargs)
     except Exception:  # a crashing benchmark is reported in the table; the others still run

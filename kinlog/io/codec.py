@@ -18,8 +18,8 @@ from kinlog.schemas import kinlog_pb2 as pb
 from kinlog.types import (
     Calibration,
     FusionWeights,
-    Reference,
     RawBodies,
+    Reference,
     RigidTransform,
     SensorInfo,
     Skeletons,

@@ -42,8 +42,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kinlog.joints import JointSet, role
-from kinlog.metrics.gait import (KNEE_CUTOFF_HZ, STRIDE_MAX_S, STRIDE_MIN_S, BodyAxes, body_axes, heel_strikes,
-                                 knee_flexion, lowpass_runs, toe_offs)
+from kinlog.metrics.gait import (
+    KNEE_CUTOFF_HZ,
+    STRIDE_MAX_S,
+    STRIDE_MIN_S,
+    BodyAxes,
+    body_axes,
+    heel_strikes,
+    knee_flexion,
+    lowpass_runs,
+    toe_offs,
+)
 
 SIDES = ("left", "right")
 PARAMETERS = ("stride_time_s", "step_time_s", "cadence_steps_per_min", "step_length_m", "step_width_m",

@@ -44,8 +44,8 @@ from kinlog.joints import JointSet
 from kinlog.metrics import truth as tm
 from kinlog.metrics.bones import bone_lengths, bone_table, nanstd, table1_bones
 from kinlog.metrics.gait import GaitResult, gait, knee_flexion
-from kinlog.metrics.reference import ReferenceSeries
 from kinlog.metrics.loo import leave_one_out
+from kinlog.metrics.reference import ReferenceSeries
 from kinlog.report.reference import REFERENCE_FILE, ReferenceOptions, add_reference, load_reference, stride_json
 from kinlog.stages.clean.two_others import RULE_NAMES as CROSS_VIEW_RULES
 from kinlog.types import Calibration, Correction, Fault, FusionWeights, Reason, Skeletons, Truth

@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 
-
 # --- report.md tables --------------------------------------------------------------------------
 
 # (label, parameter, scale, format)

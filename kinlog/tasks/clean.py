@@ -10,8 +10,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.errors import InputError, ParameterError
-from kinlog.io import McapOut, Provenance, Recording, input_record, read_calibrations, read_raw, session_id_of
-from kinlog.io import codec
+from kinlog.io import McapOut, Provenance, Recording, codec, input_record, read_calibrations, read_raw, session_id_of
 from kinlog.io.provenance import relative_path
 from kinlog.joints import KINECT_V2, has_joint, joint_name
 from kinlog.stages.clean import CleanParams, CleanResult, clean_session, cross_view_pass

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
-
 import rerun.blueprint as rrb
 
 from kinlog.stages.align import AlignResult

@@ -17,7 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
 import rerun.blueprint as rrb
 
 from kinlog.report.build import METHODS, Report

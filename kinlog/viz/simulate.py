@@ -19,11 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from kinlog.adapters.simulate.sim import SimResult
 from kinlog.types import Fault
-import rerun.blueprint as rrb
-
 from kinlog.viz.rr import REJECT_COLOR, TIMELINE, TRUTH_CLASS, RrdOut, sensor_color
 from kinlog.viz.session import SessionInfo
 

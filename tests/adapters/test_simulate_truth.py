@@ -50,7 +50,7 @@ def test_joint_angles_plausible(seed):
     assert np.mean(w[:, J["Head"], 1]) == pytest.approx(0.93 * 1.75, abs=0.06)
     assert np.mean(w[:, J["ShoulderLeft"], 1]) == pytest.approx(0.818 * 1.75, abs=0.06)
     low = np.minimum(w[:, J["FootLeft"], 1], w[:, J["FootRight"], 1])
-    assert 0.0 < low.min() and low.max() < 0.10  # heel strike and toe-off lift the mid-foot a little
+    assert low.min() > 0.0 and low.max() < 0.10  # heel strike and toe-off lift the mid-foot a little
     ankle = np.minimum(w[:, J["AnkleLeft"], 1], w[:, J["AnkleRight"], 1])
     assert ankle.min() == pytest.approx(PROPORTIONS["ankle_height"] * 1.75, abs=0.01)
     # left joints on the subject's left (-z), right joints on +z, facing +x

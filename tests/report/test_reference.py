@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from kinlog.errors import InputError
 from kinlog.metrics import truth as tm
 from kinlog.metrics.reference import ReferenceSeries
 from kinlog.report import build_report, write_report
 from kinlog.report.reference import ReferenceOptions, read_transform_file
-from kinlog.errors import InputError
 from kinlog.types import RigidTransform
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "report.md"

@@ -330,9 +330,9 @@ def test_run_clean_with_cross_view_records_the_aligned_input(tmp_path, sim_mod) 
 
 
 def test_cli_cross_view_option(tmp_path, sim_mod) -> None:
-    import kinlog.cli.clean as cli
     from typer.testing import CliRunner
 
+    import kinlog.cli.clean as cli
     from kinlog.tasks.align import run_align
     from kinlog.tasks.clean import run_clean
     from kinlog.tasks.simulate import run_simulate

@@ -46,8 +46,8 @@ from kinlog.types import (
 KINECT_ID_BASE = 72057594037927936  # Kinect v2 tracking ids are large 64-bit numbers
 MIRROR = KINECT_V2.mirror
 LEG_MIRROR = KINECT_V2.leg_mirror
-LEG_JOINTS = np.nonzero(LEG_MIRROR != np.arange(N_JOINTS))[0]
-HAS_TWIN = MIRROR != np.arange(N_JOINTS)
+LEG_JOINTS = np.nonzero(np.arange(N_JOINTS) != LEG_MIRROR)[0]
+HAS_TWIN = np.arange(N_JOINTS) != MIRROR
 F_DRIFT, F_SNAP, F_SPIKE, F_SWAP, F_MIRROR, F_NT, F_GROSS = (
     np.uint16(f) for f in (Fault.OCCLUDED_DRIFT, Fault.OCCLUDED_SNAP, Fault.SPIKE, Fault.LEG_SWAP,
                            Fault.MIRRORED, Fault.NOT_TRACKED, Fault.GROSS))

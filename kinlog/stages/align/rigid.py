@@ -20,7 +20,6 @@ from kinlog.stages.robust import CHI3_MEDIAN
 from kinlog.types import RigidTransform
 
 
-
 @dataclass(frozen=True, eq=False)
 class RigidFit:
     """Result of :func:`fit_rigid`.

@@ -350,7 +350,7 @@ class PhaseParams:
                 raise _bad(f"phase.{name}", getattr(self, name), "must be > 0")
         if not (isinstance(self.mirror_min_pairs, int) and self.mirror_min_pairs >= 0):
             raise _bad("phase.mirror_min_pairs", self.mirror_min_pairs, "must be an integer >= 0")
-        if not 0 < self.mirror_solo_coverage:
+        if not self.mirror_solo_coverage > 0:
             raise _bad("phase.mirror_solo_coverage", self.mirror_solo_coverage, "must be > 0 (> 1 = never)")
         if not -1 <= self.toward_cos <= 1:
             raise _bad("phase.toward_cos", self.toward_cos, "must be in [-1, 1] (-1 = any direction)")

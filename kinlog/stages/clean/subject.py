@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from kinlog.joints import JointSet, ROLES, role
+from kinlog.joints import ROLES, JointSet, role
 from kinlog.stages.clean.params import SubjectParams
 from kinlog.types import RawBodies
 
