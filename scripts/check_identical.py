@@ -13,8 +13,10 @@ parameters' spelling and the command line may change with the code); ``report.js
 ``report.md`` and the figures byte for byte. ``.rrd`` files are left out: rerun-sdk writes
 time-based row ids into them, so they differ between two runs of the same code. Files
 present on one side only are listed (a refactor may add files, e.g. one fused file per
-method) and count as a difference only with ``--strict``. ``--rename OLD=NEW`` maps a
-renamed name (a fusion method) in the saved side's report text before comparing.
+method) and count as a difference only with ``--strict``. ``--rename OLD=NEW`` (given the same
+on both sides) maps a renamed name - a fusion method - wherever it is a whole value: the
+``method`` of every fused message, string values and keys of the JSON metadata records and of
+``report.json``; ``report.md`` is then still compared byte for byte.
 Exit 0 when everything compared is identical, 1 otherwise.
 """
 
@@ -50,7 +52,29 @@ def _kinlog(*args: str) -> None:
         raise SystemExit(f"kinlog {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
 
 
-def _mcap_fingerprint(path: Path) -> dict[str, str]:
+def _renamed(value: object, renames: dict[str, str]) -> object:
+    """A JSON value with every string equal to an old name replaced by the new one."""
+    if isinstance(value, str):
+        return renames.get(value, value)
+    if isinstance(value, list):
+        return [_renamed(v, renames) for v in value]
+    if isinstance(value, dict):
+        return {renames.get(k, k): _renamed(v, renames) for k, v in value.items()}
+    return value
+
+
+def _message_bytes(schema_name: str, data: bytes, renames: dict[str, str]) -> bytes:
+    """A message's bytes; with renames, a FusedBody's method name is mapped (re-serialised)."""
+    if not renames or schema_name != "kinlog.FusedBody":
+        return data
+    from kinlog.schemas import kinlog_pb2
+
+    msg = kinlog_pb2.FusedBody.FromString(data)
+    msg.method = renames.get(msg.method, msg.method)
+    return msg.SerializeToString(deterministic=True)
+
+
+def _mcap_fingerprint(path: Path, renames: dict[str, str]) -> dict[str, str]:
     from mcap.reader import make_reader
 
     out: dict[str, str] = {}
@@ -61,27 +85,33 @@ def _mcap_fingerprint(path: Path) -> dict[str, str]:
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             msgs.update(channel.topic.encode() + b"\0" + (schema.name if schema else "").encode() + b"\0")
             msgs.update(f"{message.log_time}:{message.publish_time}:".encode())
-            msgs.update(hashlib.sha256(message.data).digest())
+            data = _message_bytes(schema.name if schema else "", message.data, renames)
+            msgs.update(hashlib.sha256(data).digest())
             count += 1
         out["messages"] = f"{count}:{msgs.hexdigest()}"
         for record in reader.iter_metadata():
             if record.name == "kinlog.provenance":
                 continue
-            blob = json.dumps(record.metadata, sort_keys=True).encode()
+            meta = {k: json.dumps(_renamed(json.loads(v), renames), sort_keys=True) if renames and v[:1] in '[{"' else v
+                    for k, v in record.metadata.items()}
+            blob = json.dumps(meta, sort_keys=True).encode()
             out[f"metadata:{record.name}"] = hashlib.sha256(blob).hexdigest()
         for att in reader.iter_attachments():
             out[f"attachment:{att.name}"] = hashlib.sha256(att.data).hexdigest()
     return out
 
 
-def fingerprint_folder(folder: Path) -> dict[str, dict[str, str]]:
+def fingerprint_folder(folder: Path, renames: dict[str, str]) -> dict[str, dict[str, str]]:
     """File name -> {part: digest} for every compared output in one session folder."""
     result: dict[str, dict[str, str]] = {}
     for path in sorted(folder.iterdir()):
         if not path.is_file() or path.suffix in SKIP_SUFFIXES or path.name in SKIP_NAMES or path.name.startswith("."):
             continue
         if path.suffix == ".mcap":
-            result[path.name] = _mcap_fingerprint(path)
+            result[path.name] = _mcap_fingerprint(path, renames)
+        elif path.name == "report.json" and renames:
+            value = _renamed(json.loads(path.read_text(encoding="utf-8")), renames)
+            result[path.name] = {"text": json.dumps(value, sort_keys=True)}
         elif path.name in {"report.json", "report.md"}:
             result[path.name] = {"text": path.read_text(encoding="utf-8")}
         else:
@@ -89,7 +119,7 @@ def fingerprint_folder(folder: Path) -> dict[str, dict[str, str]]:
     return result
 
 
-def run_sessions(work: Path, with_ntu: bool) -> dict[str, dict[str, dict[str, str]]]:
+def run_sessions(work: Path, with_ntu: bool, renames: dict[str, str]) -> dict[str, dict[str, dict[str, str]]]:
     prints: dict[str, dict[str, dict[str, str]]] = {}
     sessions = dict(SESSIONS)
     if with_ntu and NTU.is_dir():
@@ -106,7 +136,7 @@ def run_sessions(work: Path, with_ntu: bool) -> dict[str, dict[str, dict[str, st
             else:
                 _kinlog("simulate", "-o", str(folder / "raw.mcap"), *make)
             _kinlog("run", pipeline, str(folder))
-        prints[name] = fingerprint_folder(folder)
+        prints[name] = fingerprint_folder(folder, renames)
     return prints
 
 
@@ -114,7 +144,7 @@ def _digest_text(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def compare(before: dict, after: dict, renames: list[tuple[str, str]], strict: bool) -> int:
+def compare(before: dict, after: dict, strict: bool) -> int:
     problems = 0
     for session in sorted(set(before) | set(after)):
         old, new = before.get(session, {}), after.get(session, {})
@@ -126,10 +156,7 @@ def compare(before: dict, after: dict, renames: list[tuple[str, str]], strict: b
                 continue
             a, b = dict(old[fname]), dict(new[fname])
             if "text" in a:
-                text = a["text"]
-                for src, dst in renames:
-                    text = text.replace(src, dst)
-                a, b = {"text": _digest_text(text)}, {"text": _digest_text(b["text"])}
+                a, b = {"text": _digest_text(a["text"])}, {"text": _digest_text(b["text"])}
             diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             if diff:
                 problems += 1
@@ -147,15 +174,15 @@ def main() -> int:
     parser.add_argument("--rename", action="append", default=[], metavar="OLD=NEW")
     parser.add_argument("--strict", action="store_true", help="files on one side only count as differences")
     args = parser.parse_args()
-    renames = [tuple(r.split("=", 1)) for r in args.rename]
+    renames = dict(r.split("=", 1) for r in args.rename)
     with tempfile.TemporaryDirectory(prefix="kinlog-identical-") as tmp:
-        prints = run_sessions(Path(tmp), args.ntu)
+        prints = run_sessions(Path(tmp), args.ntu, renames)
     if args.save:
         args.save.write_text(json.dumps(prints, indent=1, sort_keys=True), encoding="utf-8")
         print(f"saved fingerprints of {len(prints)} sessions to {args.save}")  # noqa: T201
         return 0
     before = json.loads(args.check.read_text(encoding="utf-8"))
-    return compare(before, prints, renames, args.strict)  # type: ignore[arg-type]
+    return compare(before, prints, args.strict)
 
 
 if __name__ == "__main__":
