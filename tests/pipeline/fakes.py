@@ -18,6 +18,7 @@ import numpy as np
 
 from kinlog.errors import StageError
 from kinlog.io import McapOut, Provenance, Recording, input_record, sha256_file
+from kinlog.params import Interval, OneOf, Params, param
 from kinlog.types import Skeletons
 
 
@@ -28,18 +29,12 @@ class Inner:
 
 
 @dataclass(frozen=True)
-class FakeParams:
-    k: int = 4
+class FakeParams(Params):
+    k: int = param(4, Interval(int, 1, None))
     scale: float = 1.0
-    mode: str = "a"
+    mode: str = param("a", OneOf("a", "b"))
     pair: tuple[float, float] = (0.0, 1.0)
     inner: Inner = field(default_factory=Inner)
-
-    def __post_init__(self) -> None:
-        if self.k < 1:
-            raise ValueError(f"k must be >= 1, got {self.k}")
-        if self.mode not in ("a", "b"):
-            raise ValueError(f"mode must be 'a' or 'b', got {self.mode!r}")
 
 
 CLASSES = {"clean": FakeParams, "align": FakeParams, "fuse": FakeParams}

@@ -484,9 +484,9 @@ def test_too_little_overlap_raises() -> None:
 def test_params_from_dict() -> None:
     p = params_from_dict({"reference": "kinect1", "resample": {"max_gap_s": 0.2}, "rigid": {"robust": "huber"}})
     assert p.reference == "kinect1" and p.resample.max_gap_s == 0.2 and p.rigid.robust == "huber"
-    with pytest.raises(ParameterError, match="'rigid.bogus'"):
+    with pytest.raises(ParameterError, match=r"align\.rigid\.bogus"):
         params_from_dict({"rigid": {"bogus": 1}})
-    with pytest.raises(ParameterError, match="'colour'"):
+    with pytest.raises(ParameterError, match=r"align\.colour"):
         params_from_dict({"colour": 1})
     with pytest.raises(ParameterError, match="resample.max_gap_s"):
         params_from_dict({"resample": {"max_gap_s": -1}})
