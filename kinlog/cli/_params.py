@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from kinlog.errors import ParameterError
+from kinlog.params.constraints import InvalidParameter
 
 
 def stage_params(pipeline: Path | None, stage: str, base: Any = None, **overrides: Any) -> tuple[Any, str]:
@@ -30,6 +31,8 @@ def stage_params(pipeline: Path | None, stage: str, base: Any = None, **override
     if given:
         try:
             params = dataclasses.replace(params, **given)
+        except InvalidParameter as err:  # names the key: fuse.method = 'median': must be one of ...
+            raise ParameterError(f"option --{err.key.rsplit('.', 1)[-1].replace('_', '-')}: {err}") from err
         except (TypeError, ValueError) as err:
             raise ParameterError(f"{stage}: {err}") from err
     return params, name

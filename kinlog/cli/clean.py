@@ -12,12 +12,11 @@ from rich.table import Table
 
 from kinlog.cli._params import stage_params
 from kinlog.errors import ParameterError
+from kinlog.params.clean import CleanParams
 
 
 def _params(pipeline: Path | None, preset: str | None) -> tuple[Any, str]:
-    from kinlog.stages.clean.params import CleanParams
-
-    presets = {"default": CleanParams, "paper": CleanParams.paper, "passthrough": CleanParams.passthrough}
+    presets = CleanParams.presets()
     if preset is not None and preset not in presets:
         raise ParameterError(f"--preset: unknown preset {preset!r} (choose {', '.join(presets)})")
     return stage_params(pipeline, "clean", base=presets[preset]() if preset else None)
@@ -56,7 +55,7 @@ def clean(
     raw: Path = typer.Argument(..., help="SESSION/raw.mcap"),
     output: Path = typer.Option(..., "-o", "--output", help="SESSION/clean.mcap"),
     pipeline: Path | None = typer.Option(None, "--pipeline", help="pipeline TOML; its \\[clean] table is used"),
-    preset: str | None = typer.Option(None, "--preset", help="default | paper | passthrough"),
+    preset: str | None = typer.Option(None, "--preset", help=" | ".join(CleanParams.presets())),
     rrd: Path | None = typer.Option(None, "--rrd", help="also write this clean.rrd"),
     joint: str = typer.Option("knee_left", "--joint", help="joint shown as the paper's Fig. 5a in the .rrd "
                               "(knee_left, KneeLeft or KNEE_LEFT: any joint set's name)"),
