@@ -46,11 +46,10 @@ class TimeSyncParams(Params):
         coarse_min_margin: ... and beat every other local maximum farther than
             ``fine_window_s`` away (the gait aliases one stride or more off) by this much.
         coarse_min_overlap: lags at which the recordings' trunk samples overlap by less than
-            this fraction of the largest overlap any lag reaches are not considered: the
-            sensors of one session record the same walk, and a partial overlap of two 20 s
-            walks correlates by chance about as well as a true match (two simulated subjects:
-            r 0.48-0.83 at 11-13 s of 20 s overlap, where the true match of either gave
-            0.65-0.99 at full overlap). A sensor started or stopped up to a fifth of the
+            this fraction (in (0, 1]) of the largest overlap any lag reaches are not
+            considered: the sensors of one session record the same walk, and a partial overlap
+            of two walks can correlate by chance about as well as a true match (figures:
+            docs/CHANGELOG.md). With 0.8 a sensor started or stopped up to a fifth of the
             shorter recording late is still searched.
         prior_window_s: the prior on small offsets (host clocks roughly synchronised, NTP):
             when the coarse search cannot tell two or more candidates apart (within
@@ -82,14 +81,13 @@ class TimeSyncParams(Params):
             inferred (occluded) joint follows the truth with a lag, which would bias the offset.
         edge_guard_s: a correlation peak closer than this to an edge of the search window is
             not taken (its far flank lies outside the window, so it may be the near side of a
-            gait alias beyond the edge: seed 64, 20 s, kinect4 peaked at -499 ms, a step from
-            the truth, inside a +-500 ms window). Such a sensor goes to ``chain``.
+            gait alias beyond the edge; the case that showed it: docs/CHANGELOG.md), seconds,
+            in [0, half search window). Such a sensor goes to ``chain``.
         offset_std_floor_s: added (in quadrature) to the offset's standard error from the
             spread of the windowed offsets: noise that grows with the distance to the camera
-            distorts a sensor's distance signals by gait phase, the same in every window (with
-            the noise as the only fault the signal of one sensor peaks 0.5-2.8 ms off the
-            truth), so the windows' spread alone understates the error (short sessions: 20 s
-            errors / reported std had a 90th percentile of 6 without it).
+            distorts a sensor's distance signals by gait phase, the same in every window, so
+            the windows' spread alone understates the error (seconds, in [0, 1); the
+            measurements behind the default: docs/CHANGELOG.md).
         chain: a sensor whose clock has no clear peak against the reference (a gait alias as
             high as the peak: short sessions, a view that sees the legs badly) is synchronised
             against every other sensor already synchronised to the reference instead, and the
@@ -213,10 +211,9 @@ class RigidParams(Params):
             second principal axis; a walking subject's joints swing ~0.1-0.2 m fore-aft and
             ~0.05 m up-down, a subject standing still only by the noise.
         min_motion_m: with ``joint_offsets``, the joints' motion about their means must reach
-            this RMS along its main direction (IRLS-weighted). Walking: 8-14 cm in the final
-            fits of 16 simulated 20 s sessions, less in an intermediate fit whose robust
-            weights dropped much of a limb (4.6 cm once: seed 64, kinect4, which 5 cm refused);
-            standing still: the noise, ~1-1.5 cm for Kinect joints.
+            this RMS along its main direction (IRLS-weighted), metres, >= 0. A walking
+            subject's joints move several cm about their means, a subject standing still only
+            by the noise (~1-1.5 cm for Kinect joints); the measured margins: docs/CHANGELOG.md.
         joint_weights: weight each joint by its inverse residual variance (a foot or a hand
             seen edge-on is far noisier than the pelvis), clipped to 1/9..9 of the average.
         joint_offsets: estimate a constant offset per joint between the two views (each

@@ -58,16 +58,14 @@ class ConsensusParams(Params):
             (off by default so the baselines stay as the paper describes them).
         max_dev_m: a joint farther than this from the consensus (coordinate-wise median of the
             sensors valid at that frame) is rejected. Kinect v2 joint noise is 1-3 cm, so 0.15 m
-            is more than 5 sigma of the noise while a mis-tracked limb (NTU C002: 42-49 cm) or a
-            swapped leg (20-40 cm) is far beyond it.
+            is more than 5 sigma of the noise while a mis-tracked limb or a swapped leg (tens of
+            cm) is far beyond it. Metres, > 0.
         min_sensors: the median consensus is used with at least this many valid sensors (3).
         two_sensors: what happens when exactly two valid sensors are more than ``2 * max_dev_m``
             apart. ``"keep"`` (default): neither can be blamed from geometry, both are kept and
             the fused joint is marked INFERRED (counted as ``ambiguous``). ``"state"``: the one
             whose tracking state is worse (INFERRED vs TRACKED) is rejected, equal states as
-            ``"keep"``. On the real NTU set ``"state"`` was worse with earlier clean/align versions
-            and is equal now: the mis-tracking camera reports its wrong hand as TRACKED while
-            the right one says INFERRED (docs/fuse.md).
+            ``"keep"``. How the two compare on the real NTU set: docs/fuse.md.
     """
 
     _section = "fuse.consensus"
@@ -79,7 +77,6 @@ class ConsensusParams(Params):
     two_sensors: str = param("keep", OneOf("keep", "state"))
 
 
-
 @dataclass(frozen=True)
 class CvSmootherParams(Params):
     """The windowed constant-velocity smoother of the fused series and the bone-length
@@ -88,11 +85,10 @@ class CvSmootherParams(Params):
     Per joint class (trunk: spine, neck, head, hips; arm: shoulders, elbows; hand: wrists,
     hands, hand tips, thumbs; knee; foot: ankles, feet) a white-acceleration spectral density
     ``q_*`` (m^2/s^3) and the fused estimate's per-axis noise variance ``r_*`` (m^2); only
-    ``q dt^3 / r`` matters. The ``r_*`` defaults are the medians of kinlog's own fused-variance
-    estimates (sum_i W_i^2 sigma_i^2 / 3) on the simulator's default rig; with the default
-    ``r_source = "estimate"`` they are only the prior of each joint's own running estimate. The
-    ``q_*`` were chosen by RMSE over seeds 0-7 in round 1 (gait: knees and feet accelerate
-    hardest, at heel strike and toe-off).
+    ``q dt^3 / r`` matters; all > 0. With the default ``r_source = "estimate"`` the ``r_*`` are
+    only the prior of each joint's own running estimate. Knees and feet get the largest ``q``:
+    they accelerate hardest, at heel strike and toe-off. How the defaults were chosen:
+    docs/CHANGELOG.md.
 
     Attributes:
         half_window: H; the smoother uses frames t-H..t+H and the streaming output is H frames
@@ -105,8 +101,7 @@ class CvSmootherParams(Params):
             class's ``r_*`` as a prior worth ``r_prior_frames`` frames (so it needs no constants
             from the simulator once a session has run a few seconds, and the noisiest joints,
             thumbs and hand tips, are smoothed more than the wrists of their class).
-            ``"class"``: the fixed ``r_*`` per class (round 1's default). Measured -0.2 to -0.3 %
-            RMSE on every one of 20 simulated sessions (docs/fuse.md).
+            ``"class"``: the fixed ``r_*`` per class (docs/fuse.md compares the two).
         r_prior_frames: weight of the class prior in the ``"estimate"`` mean, in frames.
         r_every_frames: the per-joint ``r`` is re-evaluated at the end of every block of this
             many frames (frame t uses the running mean up to the last block end <= t; before the
@@ -118,11 +113,10 @@ class CvSmootherParams(Params):
             same kernels.
         bones: project the smoothed skeleton onto constant bone lengths.
         pelvis: also hold the hip-to-hip distance constant (the two hip joint centres sit on one
-            rigid bone, the pelvis, which the Kinect bone tree does not contain; -0.2 % RMSE on
-            every one of 20 simulated sessions).
+            rigid bone, the pelvis, which the Kinect bone tree does not contain).
         bone_window_frames: causal window of the bone-length means (frames).
         bone_min_samples: a bone needs this many frames in its window before it is projected.
-        bone_iterations: sweeps of the projection (3 converges to < 0.1 mm on the simulator).
+        bone_iterations: sweeps of the projection (>= 0; 0 = none).
     """
 
     _section = "fuse.kinlog.cv"
@@ -166,21 +160,20 @@ class KinlogParams(Params):
     joints), then a fixed-lag state-space smoother and a bone-length projection (``cv``).
 
     Attributes:
-        window_frames: window length in frames (300 = 10 s at 30 Hz, about ten gait cycles). On
-            the simulator 15 frames (following noise within a gait cycle) was measurably worse,
-            90 slightly worse, 900 no better (docs/fuse.md); the window still follows a sensor
-            whose view of the subject changes over a session.
+        window_frames: window length in frames, >= 2 (300 = 10 s at 30 Hz, about ten gait
+            cycles: long enough to average over the gait, short enough to follow a sensor whose
+            view of the subject changes over a session; docs/fuse.md).
         centered: False (default): the window ends at the frame (causal), so the streaming
-            form gives the batch result. True: a centred window in the batch form (0.7-0.8 %
-            lower RMSE on the simulator, from the first 150 frames) with no streaming
-            equivalent; the streaming form always uses the causal window.
+            form gives the batch result. True: a centred window in the batch form (slightly
+            lower RMSE, docs/fuse.md) with no streaming equivalent; the streaming form always
+            uses the causal window.
         min_pair_samples: a sensor pair needs at least this many joint samples in the window for
             its difference variance to enter the least-squares solve.
         update_every: with the causal window, the variances are re-estimated every frame
             while the window fills (the first ``window_frames``, rounded down to whole blocks)
             and every this many frames after it (10 = 0.33 s; the frames in between use the
-            last estimate). Against a 10 s window this changes the RMSE by < 0.1 % and saves
-            most of the solve (batch and streaming alike, so they stay equal). 1 = every frame.
+            last estimate), which saves most of the solve at a negligible cost against a 10 s
+            window (batch and streaming alike, so they stay equal). 1 = every frame.
         prior_var_m2: prior variance (m^2, 3-D, i.e. summed over axes) for a sensor whose variance
             the pairs cannot identify (two sensors; a sensor without partners in the window). It
             enters the solve as a weak ridge term of weight ``prior_weight``.
@@ -190,20 +183,19 @@ class KinlogParams(Params):
             weight ``n0 / (n + n0)``, n = the sensor's samples in the window: a variance from n
             samples has a relative sampling error of about sqrt(2 / (3 (n - 1))), so the weights
             of the first seconds of a session are mostly noise (the posterior mean under a prior
-            worth n0 samples that the sensors are equally noisy). 30 = 1 s; 10-100 give the same
-            RMSE within 0.1 % on the simulator (docs/fuse.md). 0 = off.
+            worth n0 samples that the sensors are equally noisy). Samples, >= 0; 30 = 1 s
+            (docs/fuse.md). 0 = off.
         state_weights: also use the tracking state: variance / confidence weight (inferred joints
-            get 1/0.2 = 5x the variance with the default ConfidenceParams). Off by default: after
-            clean has rejected the bad inferred joints, the remaining ones were as accurate as
-            tracked ones on the simulator and the inflation cost 1 % of RMSE (docs/fuse.md). The
-            cross-view check uses the state regardless (two disagreeing sensors).
+            get 1/0.2 = 5x the variance with the default ConfidenceParams). Off by default
+            (why: docs/fuse.md). The cross-view check uses the state regardless (two
+            disagreeing sensors).
         smooth_frames: after fusion, a local polynomial (Savitzky-Golay) fit over this many frames
             around each fused joint-frame, using only the valid fused samples in the window
             (0 or 1 = off). Kinect joint noise is correlated over only ~2 frames, so a short fit
             removes much of it while a quadratic follows gait motion. Centred (an odd number is
             required). Not applied in the causal variant (streaming, ``centered=False``) unless
-            ``smooth_causal``: a fit evaluated at the end of its window extrapolates, and on the
-            simulator it made the error worse (docs/fuse.md).
+            ``smooth_causal``: a fit evaluated at the end of its window extrapolates
+            (docs/fuse.md).
         smooth_order: polynomial order of that fit (2 = quadratic).
         smooth_causal: apply the fit in the causal variant too (window ending at the frame).
         smoother: what follows the weighted fusion: ``"cv"`` (default) the windowed
