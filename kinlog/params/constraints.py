@@ -276,7 +276,8 @@ class Params:
 
 
 @functools.cache
-def _hints(cls: type) -> dict[str, Any]:
+def _hints(cls: Any) -> dict[str, Any]:
+    """The resolved annotations of a dataclass (cached per class; {} when they do not resolve)."""
     try:
         return typing.get_type_hints(cls)
     except (NameError, TypeError):
@@ -293,7 +294,7 @@ def validate(obj: Any, path: str = "") -> None:
     def key(name: str) -> str:
         return f"{path}.{name}" if path else name
 
-    hints = _hints(type(obj))
+    hints = _hints(obj.__class__)
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         hint = hints.get(f.name)

@@ -206,7 +206,8 @@ class KinlogParams(Params):
 
     _section = "fuse.kinlog"
     _rules = (
-        Rule(("smooth_frames", "centered"), lambda p: not (p.smooth_frames > 1 and p.centered and p.smooth_frames % 2 == 0),
+        Rule(("smooth_frames", "centered"),
+             lambda p: not (p.smooth_frames > 1 and p.centered and p.smooth_frames % 2 == 0),
              "must be 0, 1 or an odd number in 3..61 with a centred window"),
         Rule(("smooth_order", "smooth_frames"),
              lambda p: p.smooth_frames <= 1 or 0 <= p.smooth_order <= p.smooth_frames - 2,

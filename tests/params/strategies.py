@@ -13,7 +13,17 @@ from typing import Any
 from hypothesis import strategies as st
 
 from kinlog.params.clean import DEFAULT_BANDS
-from kinlog.params.constraints import AnyOf, Constraint, Each, Entries, Increasing, Interval, InvalidParameter, OneOf, _hints
+from kinlog.params.constraints import (
+    AnyOf,
+    Constraint,
+    Each,
+    Entries,
+    Increasing,
+    Interval,
+    InvalidParameter,
+    OneOf,
+    _hints,
+)
 
 SPAN = 50.0  # an open end of an Interval is drawn within this of the closed one
 
