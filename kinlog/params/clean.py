@@ -13,6 +13,7 @@ Presets (:meth:`CleanParams.presets`, the one table the CLI's ``--preset`` and a
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -399,15 +400,7 @@ class CleanParams(Params):
 
     @staticmethod
     def passthrough() -> CleanParams:
-        """Subject selection only: nothing is rejected except what the sensor did not give."""
-        return CleanParams(
-            region=RegionParams(enabled=False, structure=False),
-            kmeans=KMeansParams(enabled=False),
-            tracking=TrackingParams(enabled=False),
-            velocity=VelocityParams(enabled=False),
-            bone=BoneParams(enabled=False),
-            leg_swap=LegSwapParams(enabled=False),
-            phase=PhaseParams(enabled=False),
-            cross_view=CrossViewParams(enabled=False),
-            unusable=False,
-        )
+        """Subject selection only: nothing is rejected except what the sensor did not give (the
+        paper preset with its region, K-means and Table I steps off too)."""
+        return dataclasses.replace(CleanParams.paper(), region=RegionParams(enabled=False, structure=False),
+                                   kmeans=KMeansParams(enabled=False), unusable=False)
