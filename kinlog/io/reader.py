@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from google.protobuf.message import DecodeError
 from mcap.reader import make_reader
 from mcap.records import Channel, Schema
 
@@ -205,12 +206,16 @@ class Recording:
 
 
 def _parse(cls: Any, data: bytes, path: Path, topic: str) -> Any:
+    """One serialized message of ``topic`` as a ``cls`` protobuf message.
+
+    Raises SchemaError naming the file and channel when the bytes are not a ``cls`` message
+    (protobuf's DecodeError: corrupt wire format, truncated, bad UTF-8); anything else (a bug)
+    propagates unchanged.
+    """
     try:
         return cls.FromString(data)
-    except Exception as err:  # protobuf's DecodeError has no stable import path
-        if type(err).__name__ == "DecodeError":
-            raise SchemaError(f"{path}: a message on {topic} does not decode as {cls.DESCRIPTOR.full_name} ({err})") from err
-        raise
+    except DecodeError as err:
+        raise SchemaError(f"{path}: a message on {topic} does not decode as {cls.DESCRIPTOR.full_name} ({err})") from err
 
 
 def peek_provenance(path: str | Path) -> str | None:
@@ -231,7 +236,7 @@ def _stored_field_types(schema: Schema | None) -> dict[int, int] | None:
 
     try:
         fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
-    except Exception:  # not a descriptor set: let the message decoding judge
+    except DecodeError:  # not a descriptor set: let the message decoding judge
         return None
     pkg, _, name = schema.name.rpartition(".")
     for f in fds.file:
@@ -376,18 +381,17 @@ def read_reference(src: str | Path | Recording) -> Reference:
 
 
 def _guard(rec: Recording, topic: str, fn: Any) -> Any:
-    """Run a decoder, turning a decode failure (protobuf's, or messages whose fields do not fit
-    together) into a SchemaError naming the file."""
+    """Run a decoder, turning a decode failure (protobuf's DecodeError, or the ValueError,
+    IndexError, KeyError, TypeError or OverflowError of messages whose fields do not fit
+    together) into a SchemaError naming the file and channel; any other exception propagates."""
     try:
         return fn()
     except KinlogError:
         raise
+    except DecodeError as err:  # not a protobuf message of the channel's schema
+        raise SchemaError(f"{rec.path}: a message on {topic} does not decode ({err})") from err
     except (ValueError, IndexError, KeyError, TypeError, OverflowError) as err:
         raise SchemaError(f"{rec.path}: messages on {topic} do not decode ({type(err).__name__}: {err})") from err
-    except Exception as err:
-        if type(err).__name__ == "DecodeError":  # protobuf's DecodeError has no stable import path
-            raise SchemaError(f"{rec.path}: a message on {topic} does not decode ({err})") from err
-        raise
 
 
 def _decoded(rec: Recording, decode: Any, sensor: str, topic: str, datas: list[bytes]) -> Any:
