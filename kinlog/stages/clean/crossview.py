@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.errors import ParameterError
+from kinlog.joints import JointSet
 from kinlog.stages.align.facing import leg_swap_frames
 from kinlog.stages.align.params import FacingParams
 from kinlog.stages.align.resample import Geometry, frame_geometry, interpolate, valid_brackets
@@ -64,7 +65,7 @@ from kinlog.types import Calibration, Reason, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CrossViewInfo", "calibration_clock", "cross_view_deviation", "cross_view_pass", "label_index"]
+__all__ = ["CrossViewInfo", "RoundInputs", "calibration_clock", "cross_view_deviation", "cross_view_pass", "label_index"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -178,16 +179,123 @@ class Deviation:
     bones_fit: np.ndarray
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class RoundInputs:
+    """What one round of :func:`cross_view_deviation` compares with (every field optional).
+
+    Attributes:
+        leg_swaps: sensor -> bool (n_frames,), frames to compare with the legs relabelled (as
+            align does); None: found per sensor against the consensus with align's rule
+            (``facing.leg_swap_frames``, when ``params.leg_swaps``).
+        exclude: sensor -> bool (n_frames, n_joints), samples to leave out of the consensus.
+        sigma: sensor -> float64 (n_joints,), each sensor-joint's deviation scale (m) in clean
+            labels: the consensus is then the inverse-variance weighted mean of the others that
+            agree with the median (``_weighted_others``); None: the plain median.
+        bone_lengths: float64 (n_bones,), the subject's bone lengths (m, ``joint_set.bones``
+            order) for the two-others rule; None: the medians over the sensors compared.
+    """
+
+    leg_swaps: dict[str, np.ndarray] | None = None
+    exclude: dict[str, np.ndarray] | None = None
+    sigma: dict[str, np.ndarray] | None = None
+    bone_lengths: np.ndarray | None = None
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _View:
+    """One sensor in the reference frame with aligned labels (its own frames and host times).
+
+    Attributes:
+        own: Skeletons, positions float64 (n, J, 3) m in the reference frame, aligned labels;
+            judged on all its valid samples.
+        other: the same without the excluded samples (what it contributes as one of the others).
+        idx: int64 (n, J), the clean-label joint of each aligned joint (:func:`label_index`).
+        clock: ClockFit, the sensor's host clock -> the reference clock.
+    """
+
+    own: Skeletons
+    other: Skeletons
+    idx: np.ndarray
+    clock: ClockFit
+
+
+def _view(sk: Skeletons, cal: Calibration, js: JointSet, leg_swaps: np.ndarray | None,
+          exclude: np.ndarray | None) -> _View:
+    """``sk`` (own frame, clean labels) relabelled as align does and moved into the reference
+    frame by ``cal``; ``exclude`` bool (n, J) (clean labels) or None: samples kept out of
+    ``other``."""
+    idx = label_index(sk.n_frames, js.mirror, js.leg_mirror, cal.mirrored, leg_swaps)
+    rows = np.arange(sk.n_frames)[:, None]
+    ok = sk.valid & np.isfinite(sk.positions).all(axis=2)
+    pos = cal.transform.apply(np.where(ok[..., None], sk.positions, np.nan))
+    own = sk.with_(positions=pos[rows, idx], valid=ok[rows, idx], reason=sk.reason[rows, idx],
+                   state=sk.state[rows, idx], frame=cal.reference)
+    # as one of the others: without the excluded samples (the sensor is still judged on all)
+    ok_o = ok & ~exclude if exclude is not None else ok
+    other = own if ok_o is ok else own.with_(
+        positions=np.where(ok_o[..., None], pos, np.nan)[rows, idx], valid=ok_o[rows, idx])
+    return _View(own, other, idx, calibration_clock(cal, sk.t_ns))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Round:
+    """Everything one round shares between the sensors it judges.
+
+    Attributes:
+        views: sensor -> _View; js: the joint set (the first sensor's); params:
+            CrossViewParams; inputs: RoundInputs.
+        two_on: the two-others rule runs (:func:`two_others_on`).
+        detecting: own leg swaps are still to be found (pair rule only for two others).
+        bone_lengths: float64 (n_bones,) m, or None when the two-others rule is off.
+        with4: sensor -> float64 (n, J, 4), each other's joints (m) with an INFERRED flag as a
+            4th coordinate (empty when the two-others rule is off).
+        brackets: sensor -> valid brackets of ``other`` (filled on demand).
+        geometry: (other, judged) -> resampling Geometry (filled on demand; the caller's cache).
+    """
+
+    views: dict[str, _View]
+    js: JointSet
+    params: CrossViewParams
+    inputs: RoundInputs
+    two_on: bool
+    detecting: bool
+    bone_lengths: np.ndarray | None
+    with4: dict[str, np.ndarray]
+    brackets: dict[str, tuple[np.ndarray, np.ndarray]]
+    geometry: dict[tuple[str, str], Geometry]
+
+
+def _round(skeletons: dict[str, Skeletons], calibrations: dict[str, Calibration], params: CrossViewParams,
+           inputs: RoundInputs, cache: dict[tuple[str, str], Geometry] | None) -> _Round:
+    """Every sensor's view in the reference frame and what the round shares (see ``_Round``)."""
+    names = list(skeletons)
+    js = skeletons[names[0]].joint_set
+    views = {s: _view(skeletons[s], calibrations[s], js, (inputs.leg_swaps or {}).get(s),
+                      inputs.exclude[s] if inputs.exclude is not None and s in inputs.exclude else None)
+             for s in names}
+    two_on = two_others_on(params, len(names))
+    bone_lengths = inputs.bone_lengths
+    if two_on and bone_lengths is None:
+        bone_lengths = session_bone_lengths([views[k].own.positions for k in names],
+                                            [views[k].own.valid & (views[k].own.state == TrackingState.TRACKED)
+                                             for k in names], js.bone_index)
+    # each other's joints with an INFERRED flag as a 4th coordinate: interpolated with them
+    # (> 0 after interpolation: a bracketing sample was not TRACKED)
+    with4 = {k: np.concatenate([views[k].other.positions, (views[k].other.state != TrackingState.TRACKED)[..., None]
+                                .astype(np.float64)], axis=2) for k in names} if two_on else {}
+    return _Round(views=views, js=js, params=params, inputs=inputs, two_on=two_on,
+                  detecting=inputs.leg_swaps is None and params.leg_swaps,  # own legs not final yet
+                  bone_lengths=bone_lengths, with4=with4, brackets={},
+                  geometry=cache if cache is not None else {})
+
+
 def cross_view_deviation(
     skeletons: dict[str, Skeletons],
     calibrations: dict[str, Calibration],
     params: CrossViewParams,
+    inputs: RoundInputs | None = None,
     *,
-    leg_swaps: dict[str, np.ndarray] | None = None,
-    exclude: dict[str, np.ndarray] | None = None,
-    sigma: dict[str, np.ndarray] | None = None,
     cache: dict[tuple[str, str], Geometry] | None = None,
-    bone_lengths: np.ndarray | None = None,
 ) -> dict[str, Deviation]:
     """Deviation of each sensor's joint-frames from the other sensors' consensus.
 
@@ -196,134 +304,138 @@ def cross_view_deviation(
         calibrations: sensor -> Calibration into one common reference (transform, clock,
             ``mirrored``), e.g. a first-pass align of the same session.
         params: CrossViewParams.
-        leg_swaps: sensor -> bool (n_frames,), frames to compare with the legs relabelled (as
-            align does); None: found here per sensor against the consensus with align's rule
-            (``facing.leg_swap_frames``, when ``params.leg_swaps``).
-        exclude: sensor -> bool (n_frames, n_joints), samples to leave out of the consensus.
-        sigma: sensor -> float64 (n_joints,), each sensor-joint's deviation scale (m) in clean
-            labels: the consensus is then the inverse-variance weighted mean of the others that
-            agree with the median (``_weighted_others``); None: the plain median.
+        inputs: RoundInputs (leg swaps, samples excluded from the consensus, weights, bone
+            lengths); None: all defaults (leg swaps found here, plain median, nothing excluded).
         cache: a dict kept between calls on the same session (the resampling geometry of
             each pair of sensors, which depends only on the timestamps and clocks).
-        bone_lengths: float64 (n_bones,), the subject's bone lengths (m, ``joint_set.bones``
-            order) for the two-others rule; None: the medians over these sensors.
 
     Returns:
         sensor -> Deviation. A sensor with fewer than ``min_others`` others (two with
         ``two_others = "evidence"``): nothing compared. Where exactly two others have a joint
         (``two_others``), :func:`two_others.decide` chooses what the sample is compared with;
-        while leg swaps are still to be found (``leg_swaps`` None), only where the two agree.
+        while leg swaps are still to be found (``inputs.leg_swaps`` None), only where the two agree.
     """
-    names = list(skeletons)
-    js = skeletons[names[0]].joint_set
-    nj = len(js)
-    fp = FacingParams()
-    al: dict[str, Skeletons] = {}
-    as_other: dict[str, Skeletons] = {}
-    idxs: dict[str, np.ndarray] = {}
-    clocks: dict[str, ClockFit] = {}
-    for s in names:
-        sk = skeletons[s]
-        cal = calibrations[s]
-        idx = label_index(sk.n_frames, js.mirror, js.leg_mirror, cal.mirrored, (leg_swaps or {}).get(s))
-        rows = np.arange(sk.n_frames)[:, None]
-        ok = sk.valid & np.isfinite(sk.positions).all(axis=2)
-        pos = cal.transform.apply(np.where(ok[..., None], sk.positions, np.nan))
-        al[s] = sk.with_(positions=pos[rows, idx], valid=ok[rows, idx], reason=sk.reason[rows, idx],
-                         state=sk.state[rows, idx], frame=cal.reference)
-        # as one of the others: without the excluded samples (the sensor is still judged on all)
-        ok_o = ok & ~exclude[s] if exclude is not None and s in exclude else ok
-        as_other[s] = al[s] if ok_o is ok else al[s].with_(
-            positions=np.where(ok_o[..., None], pos, np.nan)[rows, idx], valid=ok_o[rows, idx])
-        idxs[s] = idx
-        clocks[s] = calibration_clock(cal, sk.t_ns)
-    out: dict[str, Deviation] = {}
-    brackets: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    geometry = cache if cache is not None else {}
-    two_on = two_others_on(params, len(names))
-    detecting = leg_swaps is None and params.leg_swaps  # own legs not final yet: pair rule only
-    bones = js.bone_index
-    if two_on and bone_lengths is None:
-        bone_lengths = session_bone_lengths([al[k].positions for k in names],
-                                            [al[k].valid & (al[k].state == TrackingState.TRACKED) for k in names], bones)
-    # each other's joints with an INFERRED flag as a 4th coordinate: interpolated with them
-    # (> 0 after interpolation: a bracketing sample was not TRACKED)
-    with4 = {k: np.concatenate([as_other[k].positions, (as_other[k].state != TrackingState.TRACKED)[..., None]
-                                .astype(np.float64)], axis=2) for k in names} if two_on else {}
-    for s in names:
-        own = al[s]
-        n = own.n_frames
-        e_cl = np.full((n, nj), np.nan)
-        r_cl = np.full((n, nj, 3), np.nan)
-        swap = np.zeros(n, dtype=bool) if leg_swaps is None or s not in leg_swaps else np.asarray(leg_swaps[s], bool)
-        others = [k for k in names if k != s and al[k].n_frames >= 2]
-        if n == 0 or len(others) < (min(2, params.min_others) if two_on else params.min_others):
-            out[s] = Deviation(e_cl, np.zeros(nj, dtype=np.int64), r_cl, swap, np.full((n, nj), np.nan),
-                               np.zeros((n, nj), np.int8), np.zeros((n, nj), bool))
-            continue
-        target = np.rint(clocks[s].to_reference(own.t_ns)).astype(np.int64)
+    rnd = _round(skeletons, calibrations, params, inputs or RoundInputs(), cache)
+    return {s: _deviation(s, rnd) for s in skeletons}
+
+
+def _deviation(s: str, rnd: _Round) -> Deviation:
+    """Sensor ``s`` against the consensus of the others of ``rnd`` (see ``Deviation``)."""
+    params, leg_swaps = rnd.params, rnd.inputs.leg_swaps
+    own = rnd.views[s].own
+    n, nj = own.n_frames, len(rnd.js)
+    swap = np.zeros(n, dtype=bool) if leg_swaps is None or s not in leg_swaps else np.asarray(leg_swaps[s], bool)
+    others = [k for k in rnd.views if k != s and rnd.views[k].own.n_frames >= 2]
+    if n == 0 or len(others) < (min(2, params.min_others) if rnd.two_on else params.min_others):
+        return Deviation(np.full((n, nj), np.nan), np.zeros(nj, dtype=np.int64), np.full((n, nj, 3), np.nan), swap,
+                         np.full((n, nj), np.nan), np.zeros((n, nj), np.int8), np.zeros((n, nj), bool))
+    cons = _consensus(s, others, rnd)
+    own_pos, own_ok, idx = own.positions, own.valid, rnd.views[s].idx
+    if rnd.detecting:
+        # legs the Kinect swapped in this frame (align would relabel them): compare swapped
+        js = rnd.js
+        fp = FacingParams()
+        swap, _dk, _ds = leg_swap_frames(own_pos, own_ok, cons.cons, js, fp.leg_swap_margin_m, fp.leg_swap_ratio)
+        if swap.any():
+            own_pos, own_ok, idx = own_pos.copy(), own_ok.copy(), idx.copy()
+            own_pos[swap] = own_pos[swap][:, js.leg_mirror]
+            own_ok[swap] = own_ok[swap][:, js.leg_mirror]
+            idx[swap] = idx[swap][:, js.leg_mirror]
+    return _compared(own_pos, own_ok, idx, rnd.views[s].idx[0], cons, swap, params)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Consensus:
+    """The others' consensus at one sensor's frames (reference frame, aligned labels).
+
+    Attributes:
+        cons: float64 (n, J, 3) m, NaN where there is none.
+        var: float64 (n, J), its per-axis variance (m^2; weighted consensus or pair rule, else NaN).
+        rule: int8 (n, J), the :class:`two_others.Rule` that chose each sample's comparison.
+        bones_fit: bool (n, J) (``_TwoOthers.bones_fit``), None when the two-others rule is off.
+    """
+
+    cons: np.ndarray
+    var: np.ndarray
+    rule: np.ndarray
+    bones_fit: np.ndarray | None
+
+
+def _consensus(s: str, others: list[str], rnd: _Round) -> _Consensus:
+    """The consensus of ``others`` at sensor ``s``'s frame times on the reference clock
+    (each other resampled with align's rule, then median, weighted mean or two-others rule)."""
+    params = rnd.params
+    own = rnd.views[s].own
+    n, nj = own.n_frames, len(rnd.js)
+    target = np.rint(rnd.views[s].clock.to_reference(own.t_ns)).astype(np.int64)
+    for k in others:
+        if k not in rnd.brackets:
+            rnd.brackets[k] = valid_brackets(rnd.views[k].other.valid)
+        if (k, s) not in rnd.geometry:
+            rnd.geometry[(k, s)] = frame_geometry(rnd.views[k].other.t_ns, rnd.views[k].clock, target)
+    # each other's scale in ITS aligned labels (its mirror permutation)
+    sigma = rnd.inputs.sigma
+    sg = None if sigma is None else np.stack([sigma[k][rnd.views[k].idx[0]] for k in others])
+    cons = np.empty((n, nj, 3))
+    var = np.full((n, nj), np.nan)  # per-axis variance of the consensus (weighted only)
+    tw = _TwoOthers(n, nj, len(others)) if rnd.two_on else None
+    for c0 in range(0, n, _CHUNK):  # chunks of frames: the stacked temporaries stay bounded
+        c = slice(c0, min(n, c0 + _CHUNK))
+        xs, oks = [], []
         for k in others:
-            if k not in brackets:
-                brackets[k] = valid_brackets(as_other[k].valid)
-            if (k, s) not in geometry:
-                geometry[(k, s)] = frame_geometry(as_other[k].t_ns, clocks[k], target)
-        # each other's scale in ITS aligned labels (its mirror permutation)
-        sg = None if sigma is None else np.stack([sigma[k][idxs[k][0]] for k in others])
-        cons = np.empty((n, nj, 3))
-        var = np.full((n, nj), np.nan)  # per-axis variance of the consensus (weighted only)
-        tw = _TwoOthers(n, nj, len(others)) if two_on else None
-        for c0 in range(0, n, _CHUNK):  # chunks of frames: the stacked temporaries stay bounded
-            c = slice(c0, min(n, c0 + _CHUNK))
-            xs, oks = [], []
-            for k in others:
-                src = with4[k] if two_on else as_other[k].positions
-                xk, okk = interpolate(src, as_other[k].valid, brackets[k], geometry[(k, s)],
-                                      params.max_gap_s * 1e9, c)
-                xs.append(xk)
-                oks.append(okk)
-            x, ok = np.stack(xs), np.stack(oks)
-            if two_on:
-                inf, x = x[..., 3] > 0, x[..., :3]
-            if sg is None:
-                cons[c] = _median_others(x, ok, params.min_others)
-            else:
-                cons[c], var[c] = _weighted_others(x, ok, sg, params)
-            if tw is not None:
-                tw.gather(c, x, ok, inf, sg, own.positions[c], own.valid[c], cons[c], var[c], params, detecting)
-        rule = np.where(np.isfinite(cons).all(axis=2), Rule.CONSENSUS, Rule.NONE).astype(np.int8)
+            src = rnd.with4[k] if rnd.two_on else rnd.views[k].other.positions
+            xk, okk = interpolate(src, rnd.views[k].other.valid, rnd.brackets[k], rnd.geometry[(k, s)],
+                                  params.max_gap_s * 1e9, c)
+            xs.append(xk)
+            oks.append(okk)
+        x, ok = np.stack(xs), np.stack(oks)
+        if rnd.two_on:
+            inf, x = x[..., 3] > 0, x[..., :3]
+        if sg is None:
+            cons[c] = _median_others(x, ok, params.min_others)
+        else:
+            cons[c], var[c] = _weighted_others(x, ok, sg, params)
         if tw is not None:
-            tw.finish(cons, var, rule, own.positions, own.state != TrackingState.TRACKED, bones, bone_lengths,
-                      params, detecting)
-        own_pos, own_ok, idx = own.positions, own.valid, idxs[s]
-        if leg_swaps is None and params.leg_swaps:
-            # legs the Kinect swapped in this frame (align would relabel them): compare swapped
-            swap, _dk, _ds = leg_swap_frames(own_pos, own_ok, cons, js, fp.leg_swap_margin_m, fp.leg_swap_ratio)
-            if swap.any():
-                own_pos, own_ok, idx = own_pos.copy(), own_ok.copy(), idx.copy()
-                own_pos[swap] = own_pos[swap][:, js.leg_mirror]
-                own_ok[swap] = own_ok[swap][:, js.leg_mirror]
-                idx[swap] = idx[swap][:, js.leg_mirror]
-        res = own_pos - cons
-        cmp_ok = own_ok & np.isfinite(res).all(axis=2)
-        res[~cmp_ok] = np.nan
-        n_cmp = cmp_ok.sum(axis=0)
-        if params.subtract_offset:
-            res -= np.nan_to_num(_nanmedian0(res))[None]  # (J, 3) the view's systematic offset
-        e = np.linalg.norm(res, axis=2)
-        rows = np.arange(n)[:, None]
-        e_cl[rows, idx] = e  # back to clean labels (idx is a permutation per frame)
-        r_cl[rows, idx] = res
-        se_cl = np.full((n, nj), np.nan)
-        se_cl[rows, idx] = np.sqrt(np.where(cmp_ok, var, np.nan))
-        rule_cl = np.zeros((n, nj), np.int8)
-        rule_cl[rows, idx] = np.where(cmp_ok, rule, Rule.NONE)
-        fit_cl = np.zeros((n, nj), bool)
-        if tw is not None:
-            fit_cl[rows, idx] = tw.bones_fit & cmp_ok
-        n_cl = np.zeros(nj, dtype=np.int64)
-        n_cl[idxs[s][0]] = n_cmp  # joint counts: the mirror permutation (leg swaps are rare)
-        out[s] = Deviation(e_cl, n_cl, r_cl, swap, se_cl, rule_cl, fit_cl)
-    return out
+            tw.gather(c, x, ok, inf, sg, own.positions[c], own.valid[c], cons[c], var[c], params, rnd.detecting)
+    rule = np.where(np.isfinite(cons).all(axis=2), Rule.CONSENSUS, Rule.NONE).astype(np.int8)
+    if tw is not None:
+        tw.finish(cons, var, rule, own.positions, own.state != TrackingState.TRACKED, rnd.js.bone_index,
+                  rnd.bone_lengths, params, rnd.detecting)
+    return _Consensus(cons, var, rule, None if tw is None else tw.bones_fit)
+
+
+def _compared(own_pos: np.ndarray, own_ok: np.ndarray, idx: np.ndarray, idx0: np.ndarray, cons: _Consensus,
+              swap: np.ndarray, params: CrossViewParams) -> Deviation:
+    """The Deviation of one sensor from its consensus, back in clean labels.
+
+    own_pos float64 (n, J, 3) m and own_ok bool (n, J): the sensor in the reference frame,
+    aligned labels (legs swapped where compared swapped); idx int64 (n, J) their clean labels;
+    idx0 int64 (J,) the mirror permutation (for the per-joint counts); swap bool (n,) the
+    frames compared leg-swapped.
+    """
+    n, nj = own_ok.shape
+    res = own_pos - cons.cons
+    cmp_ok = own_ok & np.isfinite(res).all(axis=2)
+    res[~cmp_ok] = np.nan
+    n_cmp = cmp_ok.sum(axis=0)
+    if params.subtract_offset:
+        res -= np.nan_to_num(_nanmedian0(res))[None]  # (J, 3) the view's systematic offset
+    e = np.linalg.norm(res, axis=2)
+    rows = np.arange(n)[:, None]
+    e_cl = np.full((n, nj), np.nan)
+    r_cl = np.full((n, nj, 3), np.nan)
+    e_cl[rows, idx] = e  # back to clean labels (idx is a permutation per frame)
+    r_cl[rows, idx] = res
+    se_cl = np.full((n, nj), np.nan)
+    se_cl[rows, idx] = np.sqrt(np.where(cmp_ok, cons.var, np.nan))
+    rule_cl = np.zeros((n, nj), np.int8)
+    rule_cl[rows, idx] = np.where(cmp_ok, cons.rule, Rule.NONE)
+    fit_cl = np.zeros((n, nj), bool)
+    if cons.bones_fit is not None:
+        fit_cl[rows, idx] = cons.bones_fit & cmp_ok
+    n_cl = np.zeros(nj, dtype=np.int64)
+    n_cl[idx0] = n_cmp  # joint counts: the mirror permutation (leg swaps are rare)
+    return Deviation(e_cl, n_cl, r_cl, swap, se_cl, rule_cl, fit_cl)
 
 
 class _TwoOthers:
@@ -469,83 +581,131 @@ def cross_view_pass(
         raise ParameterError(f"clean.cross_view: calibrations map into different references {sorted(refs)}")
     sks = {s: results[s].skeletons for s in names}
     nj = len(sks[names[0]].joint_set) if names else 0
-    flagged = {s: np.zeros((sks[s].n_frames, nj), dtype=bool) for s in names}
-    dev = {s: np.full((sks[s].n_frames, nj), np.nan) for s in names}
-    ses = {s: np.full((sks[s].n_frames, nj), np.nan) for s in names}
-    thr = {s: np.full((2, nj), np.nan) for s in names}
-    swaps = {s: np.zeros(sks[s].n_frames, dtype=bool) for s in names}
-    rules = {s: np.zeros((sks[s].n_frames, nj), np.int8) for s in names}
+    calls = _Calls.empty(sks, nj)
     warn = ""
-    two_on = two_others_on(params, len(names))
-    need = min(2, params.min_others) if two_on else params.min_others
+    need = min(2, params.min_others) if two_others_on(params, len(names)) else params.min_others
     if len(names) < need + 1:
         warn = (f"cross-view pass: {len(names)} sensor(s), a consensus needs {need} others: "
                 "nothing flagged")
         log.warning("%s", warn)
     else:
-        judged = {s: sks[s].valid & ~results[s].unusable[None] for s in names}
-        # round 0: the plain median; it gives each sensor-joint's scale (the weights) and the
-        # frames to compare with the legs relabelled
-        cache: dict[tuple[str, str], Geometry] = {}
-        lengths = None
-        if two_on:  # the subject's bone lengths over the session (frame-free: own frames will do)
-            js = sks[names[0]].joint_set
-            lengths = session_bone_lengths([sks[s].positions for s in names],
-                                           [judged[s] & (sks[s].state == TrackingState.TRACKED) for s in names],
-                                           js.bone_index)
-        d0 = cross_view_deviation(sks, calibrations, params, leg_swaps=leg_swaps, cache=cache, bone_lengths=lengths)
-        swaps = {s: d0[s].leg_swaps for s in names}
-        sigma = None
-        if params.consensus == "weighted":
-            sigma = {s: _nanmedian0(np.where(judged[s], d0[s].e, np.nan)) for s in names}
-        for _ in range(params.rounds):
-            d = cross_view_deviation(sks, calibrations, params, leg_swaps=swaps, exclude=flagged, sigma=sigma,
-                                     cache=cache, bone_lengths=lengths)
-            for s in names:
-                e = d[s].e
-                scale = params.k_scale * _nanmedian0(np.where(judged[s], e, np.nan)) if params.k_scale > 0 \
-                    else np.zeros(nj)
-                t = np.stack([np.maximum(params.max_dev_m, scale), np.maximum(params.max_dev_inferred_m, scale)])
-                t[:, d[s].n_cmp < params.min_frames] = np.nan
-                inferred = (sks[s].state != TrackingState.TRACKED) & ~d[s].bones_fit
-                calls = _calls(e, d[s].se, inferred, t, params)
-                if two_on:
-                    # a call stands where this round cannot compare the sample any more: in a
-                    # 3-sensor rig, leaving out the previous calls of the others can leave one
-                    calls |= flagged[s] & ~np.isfinite(e)
-                flagged[s] = judged[s] & calls
-                dev[s], thr[s], ses[s] = e, t, d[s].se
-                rules[s] = np.where(judged[s] & np.isfinite(t[0])[None], d[s].rule, Rule.NONE).astype(np.int8)
+        _judge(results, calibrations, params, leg_swaps, calls)
     out: dict[str, Any] = {}
     info: dict[str, CrossViewInfo] = {}
     for s in names:
-        r = results[s]
-        sk = r.skeletons
-        js = sk.joint_set
-        f = flagged[s]
-        reason = sk.reason.copy()
-        reason[f] = Reason.CROSS_VIEW
-        valid = sk.valid & ~f
-        pos = np.where(valid[..., None], sk.positions, np.nan)
-        summ = dict(r.summary)
-        joints = {k: dict(v) for k, v in summ.get("joints", {}).items()}
-        for j in np.flatnonzero(f.any(axis=0)):
-            jd = joints.setdefault(js.joints[j], {})
-            c = int(f[:, j].sum())
-            jd["cross_view"] = c
-            jd["rejected"] = int(jd.get("rejected", 0)) + c
-        summ["joints"] = joints
-        summ["cross_view"] = {
-            "calls": int(f.sum()), "leg_swap_frames": int(swaps[s].sum()),
-            "threshold_mm": {js.joints[j]: round(float(thr[s][0, j]) * 1e3, 1) for j in range(nj)
-                             if np.isfinite(thr[s][0, j])},
-            "not_judged": [js.joints[j] for j in range(nj) if not np.isfinite(thr[s][0, j])],
-            # which rule chose what each judged sample was compared with, and its calls
-            "rules": {r.name.lower(): {"decided": int((rules[s] == r).sum()), "calls": int((f & (rules[s] == r)).sum())}
-                      for r in Rule if r != Rule.NONE},
-        }
-        if warn:
-            summ["warnings"] = [*summ.get("warnings", []), warn]
-        out[s] = dataclasses.replace(r, skeletons=sk.with_(positions=pos, valid=valid, reason=reason), summary=summ)
-        info[s] = CrossViewInfo(deviation_m=dev[s], threshold_m=thr[s], flagged=f, se_m=ses[s], rule=rules[s])
+        out[s] = _with_calls(results[s], calls, s, warn)
+        info[s] = CrossViewInfo(deviation_m=calls.dev[s], threshold_m=calls.thr[s], flagged=calls.flagged[s],
+                                se_m=calls.ses[s], rule=calls.rules[s])
     return out, info
+
+
+@dataclasses.dataclass(eq=False)
+class _Calls:
+    """The pass's per-sensor state (own frames, clean labels), replaced round by round.
+
+    Attributes (each sensor -> array):
+        flagged: bool (n, J), the CROSS_VIEW calls.
+        dev: float64 (n, J), ``e`` (m) of the last round; ses: float64 (n, J), its consensus'
+            per-axis standard error (m); thr: float64 (2, J), the TRACKED / INFERRED thresholds (m).
+        swaps: bool (n,), frames compared leg-swapped; rules: int8 (n, J), the deciding Rule.
+    """
+
+    flagged: dict[str, np.ndarray]
+    dev: dict[str, np.ndarray]
+    ses: dict[str, np.ndarray]
+    thr: dict[str, np.ndarray]
+    swaps: dict[str, np.ndarray]
+    rules: dict[str, np.ndarray]
+
+    @classmethod
+    def empty(cls, sks: dict[str, Skeletons], nj: int) -> _Calls:
+        """Nothing flagged, nothing compared (NaN deviations and thresholds)."""
+        return cls(flagged={s: np.zeros((sk.n_frames, nj), dtype=bool) for s, sk in sks.items()},
+                   dev={s: np.full((sk.n_frames, nj), np.nan) for s, sk in sks.items()},
+                   ses={s: np.full((sk.n_frames, nj), np.nan) for s, sk in sks.items()},
+                   thr={s: np.full((2, nj), np.nan) for s in sks},
+                   swaps={s: np.zeros(sk.n_frames, dtype=bool) for s, sk in sks.items()},
+                   rules={s: np.zeros((sk.n_frames, nj), np.int8) for s, sk in sks.items()})
+
+
+def _judge(results: dict[str, Any], calibrations: dict[str, Calibration], params: CrossViewParams,
+           leg_swaps: dict[str, np.ndarray] | None, calls: _Calls) -> None:
+    """The rounds of the pass, written into ``calls``: round 0 (the plain median) gives each
+    sensor-joint's scale (the weights) and the frames to compare with the legs relabelled;
+    then ``params.rounds`` rounds, each leaving the previous round's calls out of the consensus."""
+    names = list(results)
+    sks = {s: results[s].skeletons for s in names}
+    judged = {s: sks[s].valid & ~results[s].unusable[None] for s in names}
+    two_on = two_others_on(params, len(names))
+    cache: dict[tuple[str, str], Geometry] = {}
+    lengths = None
+    if two_on:  # the subject's bone lengths over the session (frame-free: own frames will do)
+        js = sks[names[0]].joint_set
+        lengths = session_bone_lengths([sks[s].positions for s in names],
+                                       [judged[s] & (sks[s].state == TrackingState.TRACKED) for s in names],
+                                       js.bone_index)
+    d0 = cross_view_deviation(sks, calibrations, params, RoundInputs(leg_swaps=leg_swaps, bone_lengths=lengths),
+                              cache=cache)
+    calls.swaps = {s: d0[s].leg_swaps for s in names}
+    sigma = None
+    if params.consensus == "weighted":
+        sigma = {s: _nanmedian0(np.where(judged[s], d0[s].e, np.nan)) for s in names}
+    for _ in range(params.rounds):
+        d = cross_view_deviation(sks, calibrations, params, RoundInputs(leg_swaps=calls.swaps, exclude=calls.flagged,
+                                                                        sigma=sigma, bone_lengths=lengths),
+                                 cache=cache)
+        for s in names:
+            _judge_sensor(s, d[s], judged[s], sks[s].state, params, two_on, calls)
+
+
+def _judge_sensor(s: str, d: Deviation, judged: np.ndarray, state: np.ndarray, params: CrossViewParams,
+                  two_on: bool, calls: _Calls) -> None:
+    """One round's calls of sensor ``s`` from its Deviation ``d`` (judged bool (n, J): the
+    samples the first pass accepted and that are usable; state uint8 (n, J) clean labels)."""
+    e = d.e
+    nj = e.shape[1]
+    scale = params.k_scale * _nanmedian0(np.where(judged, e, np.nan)) if params.k_scale > 0 else np.zeros(nj)
+    t = np.stack([np.maximum(params.max_dev_m, scale), np.maximum(params.max_dev_inferred_m, scale)])
+    t[:, d.n_cmp < params.min_frames] = np.nan
+    inferred = (state != TrackingState.TRACKED) & ~d.bones_fit
+    c = _calls(e, d.se, inferred, t, params)
+    if two_on:
+        # a call stands where this round cannot compare the sample any more: in a
+        # 3-sensor rig, leaving out the previous calls of the others can leave one
+        c |= calls.flagged[s] & ~np.isfinite(e)
+    calls.flagged[s] = judged & c
+    calls.dev[s], calls.thr[s], calls.ses[s] = e, t, d.se
+    calls.rules[s] = np.where(judged & np.isfinite(t[0])[None], d.rule, Rule.NONE).astype(np.int8)
+
+
+def _with_calls(r: Any, calls: _Calls, s: str, warn: str) -> Any:
+    """CleanResult ``r`` of sensor ``s`` with its CROSS_VIEW calls rejected and counted in its
+    summary (``warn``, when not empty, added to the summary's warnings)."""
+    sk = r.skeletons
+    js = sk.joint_set
+    nj = len(js)
+    f, thr, rules = calls.flagged[s], calls.thr[s], calls.rules[s]
+    reason = sk.reason.copy()
+    reason[f] = Reason.CROSS_VIEW
+    valid = sk.valid & ~f
+    pos = np.where(valid[..., None], sk.positions, np.nan)
+    summ = dict(r.summary)
+    joints = {k: dict(v) for k, v in summ.get("joints", {}).items()}
+    for j in np.flatnonzero(f.any(axis=0)):
+        jd = joints.setdefault(js.joints[j], {})
+        c = int(f[:, j].sum())
+        jd["cross_view"] = c
+        jd["rejected"] = int(jd.get("rejected", 0)) + c
+    summ["joints"] = joints
+    summ["cross_view"] = {
+        "calls": int(f.sum()), "leg_swap_frames": int(calls.swaps[s].sum()),
+        "threshold_mm": {js.joints[j]: round(float(thr[0, j]) * 1e3, 1) for j in range(nj)
+                         if np.isfinite(thr[0, j])},
+        "not_judged": [js.joints[j] for j in range(nj) if not np.isfinite(thr[0, j])],
+        # which rule chose what each judged sample was compared with, and its calls
+        "rules": {rl.name.lower(): {"decided": int((rules == rl).sum()), "calls": int((f & (rules == rl)).sum())}
+                  for rl in Rule if rl != Rule.NONE},
+    }
+    if warn:
+        summ["warnings"] = [*summ.get("warnings", []), warn]
+    return dataclasses.replace(r, skeletons=sk.with_(positions=pos, valid=valid, reason=reason), summary=summ)
