@@ -374,6 +374,104 @@ def mirror_template(pb: PhaseBins, i_tracked: int, i_all: int, bins: int, js: Jo
     return out, src
 
 
+@dataclass(frozen=True, eq=False)
+class _Gait:
+    """One sensor's series as the phase detector sees it (n frames, J joints).
+
+    Attributes:
+        rel: float64 (n, J, 3) m, each joint relative to the pelvis (the pelvis relative to its
+            median position), sensor frame.
+        finite: bool (n, J), ``rel`` is finite.
+        base: bool (n, J), samples still accepted whose frame has an accepted pelvis.
+        phase: float64 (n,), gait phase in cycles [0, 1) (NaN: outside a complete cycle).
+        fbin: int64 (n,), the phase bin of each frame (0 where the phase is NaN).
+        inferred: bool (n, J), samples the Kinect reported INFERRED.
+    """
+
+    rel: np.ndarray
+    finite: np.ndarray
+    base: np.ndarray
+    phase: np.ndarray
+    fbin: np.ndarray
+    inferred: np.ndarray
+
+
+def _gait(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, t_ns: np.ndarray, js: JointSet,
+          params: PhaseParams) -> _Gait | None:
+    """Steps 1-3 of the module docstring for ``pos`` float64 (n, J, 3) m (sensor frame), ``ok``
+    bool (n, J), ``state`` uint8 (n, J), ``t_ns`` int64 (n,) host times; None when nothing can
+    be judged (no stride period, or fewer than ``min_cycles`` complete cycles)."""
+    pel = _pelvis(js)
+    rel = pos - pos[:, pel][:, None]
+    finite = finite3(rel)
+    base = ok & ok[:, [pel]] & finite
+    # the pelvis itself (the origin of the others) against its own loop in the sensor frame,
+    # about its median position (a treadmill walker stays in place)
+    pf = np.isfinite(pos[:, pel]).all(axis=1)
+    if pf.any():
+        rel[:, pel] = pos[:, pel] - np.median(pos[pf, pel], axis=0)
+    finite[:, pel] = pf
+    base[:, pel] = ok[:, pel] & pf
+    t_s = (t_ns.astype(np.int64) - int(t_ns[0])).astype(np.float64) * 1e-9
+    dt = float(np.median(np.diff(t_s)))
+    if not dt > 0:
+        return None
+    sig = gait_signal(rel, base, js)
+    period = stride_period(sig, 1.0 / dt)
+    if not np.isfinite(period):
+        return None
+    phase = gait_phase(sig, t_s, period)
+    if np.isfinite(phase).sum() < params.min_cycles * period:
+        return None
+    have = np.isfinite(phase)
+    fbin = np.minimum((np.where(have, phase, 0.0) * params.bins).astype(np.int64), params.bins - 1)
+    return _Gait(rel, finite, base, phase, fbin, state == TrackingState.INFERRED)
+
+
+def _expected(g: _Gait, use: np.ndarray, src: np.ndarray, js: JointSet, params: PhaseParams
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(template at each sample's phase float64 (n, J, 3) m relative to the pelvis, where each
+    sample's template came from int8 (n, J): 0 own TRACKED, 1 mirrored twin, -1 all samples)
+    from the samples ``use`` bool (n, J); ``src`` is kept where the mirror is off or no node exists."""
+    if params.mirror:
+        pb = phase_templates_multi(g.rel, [use, use & ~g.inferred], g.phase, params.bins)
+        tm, src_node = mirror_template(pb, 1, 0, params.bins, js, params)
+        expect = template_at(pb.node, tm, g.phase)
+        if pb.node.size:
+            have = np.isfinite(g.phase)
+            src = np.where(have[:, None], src_node[np.maximum(pb.node_of_bin[g.fbin], 0)], -1).astype(np.int8)
+    else:
+        node, tmpl = phase_templates(g.rel, use, g.phase, params.bins)
+        expect = template_at(node, tmpl, g.phase)
+    return expect, src
+
+
+def _off_template(g: _Gait, d: np.ndarray, r: np.ndarray, use: np.ndarray, judge: np.ndarray, src: np.ndarray,
+                  uh: np.ndarray | None, params: PhaseParams) -> np.ndarray:
+    """bool (n, J): judged samples whose residual ``r`` float64 (n, J) m (``d`` (n, J, 3) m the
+    residual vector) exceeds their joint's robust line from the samples ``use`` (step 5);
+    ``uh`` float64 (n, J, 2): horizontal unit direction to the sensor (None: not looked at)."""
+    inferred = g.inferred
+    # the robust scale from every 2nd frame: as good a median, half the sorting
+    rr = np.where(use & np.isfinite(r), r, np.nan)[::2].T.copy()
+    cnt = np.isfinite(rr).sum(axis=1)
+    med = nan_median_last(rr)
+    scale = 1.4826 * nan_median_last(np.abs(rr - med[:, None]))
+    with np.errstate(invalid="ignore"):
+        thr = np.maximum(params.floor_m, med + params.k_mad * scale)
+        thr_inf = np.maximum(params.inferred_floor_m, med + params.inferred_k_mad * scale)
+        lim = np.where(inferred, thr_inf[None], thr[None])
+        if params.mirror:
+            # against a mirrored twin: an absolute line for INFERRED samples (the residual
+            # spread of this joint's own samples says nothing of how well the twin fits)
+            lim = np.where(src == 1, np.where(inferred, params.mirror_floor_m, np.inf), lim)
+        bad = judge & (r > lim) & (cnt[None] >= 5)
+        if uh is not None:
+            toward = (d[..., [0, 2]] * uh).sum(axis=2) / np.maximum(r, 1e-12)
+            bad &= ~inferred | (toward >= params.toward_cos)
+    return bad
+
+
 def phase_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, t_ns: np.ndarray, js: JointSet,
                   params: PhaseParams, info: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Samples off their joint's gait-phase template (see the module docstring).
@@ -397,72 +495,27 @@ def phase_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, t_ns: np.n
     resid = np.full((n, j), np.nan)
     if n < 10:
         return bad, resid
-    pel = _pelvis(js)
-    rel = pos - pos[:, pel][:, None]
-    finite = finite3(rel)
-    base = ok & ok[:, [pel]] & finite
-    # the pelvis itself (the origin of the others) against its own loop in the sensor frame,
-    # about its median position (a treadmill walker stays in place)
-    pf = np.isfinite(pos[:, pel]).all(axis=1)
-    if pf.any():
-        rel[:, pel] = pos[:, pel] - np.median(pos[pf, pel], axis=0)
-    finite[:, pel] = pf
-    base[:, pel] = ok[:, pel] & pf
-    t_s = (t_ns.astype(np.int64) - int(t_ns[0])).astype(np.float64) * 1e-9
-    dt = float(np.median(np.diff(t_s)))
-    if not dt > 0:
+    g = _gait(pos, ok, state, t_ns, js, params)
+    if g is None:
         return bad, resid
-    sig = gait_signal(rel, base, js)
-    period = stride_period(sig, 1.0 / dt)
-    if not np.isfinite(period):
-        return bad, resid
-    phase = gait_phase(sig, t_s, period)
-    if np.isfinite(phase).sum() < params.min_cycles * period:
-        return bad, resid
-    inferred = state == TrackingState.INFERRED
-    judge = base if params.tracked else base & inferred
-    use = base.copy()
+    judge = g.base if params.tracked else g.base & g.inferred
+    use = g.base.copy()
     src = np.full((n, j), -1, dtype=np.int8)
+    uh = None
     if params.toward_cos > -1:
         # occlusion drift pulls a hidden joint towards the sensor (the visible surface): the
         # horizontal direction from each sample to the sensor (the origin of its frame)
         uh = -pos[..., [0, 2]]
         uh /= np.maximum(np.sqrt((uh ** 2).sum(axis=2)), 1e-9)[..., None]
-    have = np.isfinite(phase)
-    fbin = np.minimum((np.where(have, phase, 0.0) * params.bins).astype(np.int64), params.bins - 1)
     for _ in range(params.iterations):
-        if params.mirror:
-            pb = phase_templates_multi(rel, [use, use & ~inferred], phase, params.bins)
-            tm, src_node = mirror_template(pb, 1, 0, params.bins, js, params)
-            expect = template_at(pb.node, tm, phase)
-            if pb.node.size:
-                src = np.where(have[:, None], src_node[np.maximum(pb.node_of_bin[fbin], 0)], -1).astype(np.int8)
-        else:
-            node, tmpl = phase_templates(rel, use, phase, params.bins)
-            expect = template_at(node, tmpl, phase)
-        d = rel - expect
+        expect, src = _expected(g, use, src, js, params)
+        d = g.rel - expect
         r = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2)  # faster than linalg.norm here
-        r[~finite] = np.nan
-        # the robust scale from every 2nd frame: as good a median, half the sorting
-        rr = np.where(use & np.isfinite(r), r, np.nan)[::2].T.copy()
-        cnt = np.isfinite(rr).sum(axis=1)
-        med = nan_median_last(rr)
-        scale = 1.4826 * nan_median_last(np.abs(rr - med[:, None]))
-        with np.errstate(invalid="ignore"):
-            thr = np.maximum(params.floor_m, med + params.k_mad * scale)
-            thr_inf = np.maximum(params.inferred_floor_m, med + params.inferred_k_mad * scale)
-            lim = np.where(inferred, thr_inf[None], thr[None])
-            if params.mirror:
-                # against a mirrored twin: an absolute line for INFERRED samples (the residual
-                # spread of this joint's own samples says nothing of how well the twin fits)
-                lim = np.where(src == 1, np.where(inferred, params.mirror_floor_m, np.inf), lim)
-            bad = judge & (r > lim) & (cnt[None] >= 5)
-            if params.toward_cos > -1:
-                toward = (d[..., [0, 2]] * uh).sum(axis=2) / np.maximum(r, 1e-12)
-                bad &= ~inferred | (toward >= params.toward_cos)
-        use = base & ~bad
+        r[~g.finite] = np.nan
+        bad = _off_template(g, d, r, use, judge, src, uh, params)
+        use = g.base & ~bad
         resid = r
     if info is not None:
-        info["mirror_samples"] = int(((src == 1) & base).sum())
+        info["mirror_samples"] = int(((src == 1) & g.base).sum())
         info["mirror_calls"] = int((bad & ok & (src == 1)).sum())
     return bad & ok, resid
