@@ -118,6 +118,138 @@ def _clock(fc: FaultConfig, rng: np.random.Generator) -> tuple[int, float, float
     return offset, drift, jitter
 
 
+@dataclass(eq=False)
+class _Report:
+    """One sensor's report of the subject on the truth frame grid (n frames), reported labels.
+
+    Attributes:
+        meas: float64 (n, 25, 3) m, sensor frame (NaN: not given).
+        state: uint8 (n, 25) TrackingState; flags: uint16 (n, 25) Fault bits.
+    """
+
+    meas: np.ndarray
+    state: np.ndarray
+    flags: np.ndarray
+
+
+def _noise(config: SimConfig, pose: RigidTransform, world: np.ndarray, cam_true: np.ndarray,
+           rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(bias float64 (25, 3) m, noise float64 (n, 25, 3) m, sensor frame) of one sensor: a
+    constant per-joint bias and AR(1) Gaussian noise, partly shared within a limb, whose sigma
+    grows with distance and for joints seen edge-on, larger along the depth axis. ``world``
+    and ``cam_true`` (n, 25, 3) m: the truth in the world and the sensor frame."""
+    fc = config.faults
+    n = cam_true.shape[0]
+    dt = 1.0 / config.rate_hz
+    # draw every random stream unconditionally so switching one fault off leaves the others
+    # unchanged for the same seed
+    bias = rng.standard_normal((N_JOINTS, 3)) * fc.bias_sigma_m
+    rho = math.exp(-dt / fc.noise_tau_s) if fc.noise_tau_s > 0 else 0.0
+    unit = fm.ar1_noise(rng, (n, N_JOINTS, 3), rho)
+    shared = fm.ar1_noise(rng, (n, len(fm.NOISE_GROUPS), 3), rho)[:, fm.noise_group()]
+    cshare = fc.noise_shared_fraction
+    unit = math.sqrt(1.0 - cshare) * unit + math.sqrt(cshare) * shared
+    if not fc.noise:
+        return bias, np.zeros_like(unit)
+    dist = np.linalg.norm(cam_true, axis=-1)
+    sigma = (fc.noise_sigma_m * fm.joint_noise_scale()[None]
+             * (dist / fc.noise_ref_distance_m) ** fc.noise_distance_exponent
+             * (1.0 + fc.noise_edge_gain * fm.edge_on(pose.translation, world)))
+    unit[..., 2] *= fc.noise_depth_factor  # Kinect error is largest along the depth axis
+    return bias, unit * sigma[..., None]
+
+
+def _occlusion(config: SimConfig, pose: RigidTransform, walker: Walker, world: np.ndarray, cam_true: np.ndarray,
+               noise: np.ndarray, rep: _Report, rng: np.random.Generator) -> np.ndarray:
+    """Self-occlusion (geometric), in place on ``rep``: per hidden run a joint drifts towards
+    the sensor or snaps onto the other limb's joint (INFERRED, sometimes still TRACKED), or is
+    not given. Returns bool (n, 25): joints not given (hidden that way, or outside the view)."""
+    fc = config.faults
+    n = cam_true.shape[0]
+    dt = 1.0 / config.rate_hz
+    c = pose.translation
+    r_kind = rng.random(n * N_JOINTS)  # per-run draws, indexed by run number
+    r_scale = rng.uniform(0.0, 1.0, n * N_JOINTS)
+    r_state = rng.random(n * N_JOINTS)
+    r_off = rng.standard_normal((n * N_JOINTS, 3)) * 0.02
+    missing = ~in_view(cam_true, config.rig)
+    if not fc.occlusion:
+        return missing
+    drift_scale, may_snap = fm.occlusion_tables()
+    hidden = fm.hidden_mask(c, world, walker.subject.height_m, fc.occlusion_margin_m,
+                            np.nonzero(drift_scale > 0)[0]) & ~missing
+    col, start, stop = fm.runs(hidden)
+    # long occlusions are several episodes: Kinect re-guesses a hidden joint every so often
+    col, start, stop = fm.split_runs(rng, col, start, stop, fc.occlusion_episode_s * config.rate_hz)
+    m = min(col.size, r_kind.size)
+    col, start, stop = col[:m], start[:m], stop[:m]
+    k = np.arange(m)
+    snap = (r_kind[k] < fc.snap_probability) & may_snap[col]
+    lost = (~snap) & (r_kind[k] > 1.0 - fc.not_tracked_probability)
+    tracked = r_state[k] < fc.inferred_reported_tracked
+    toward = c - world  # towards the sensor: the visible side of the body
+    toward[..., 1] = 0.0
+    toward /= np.maximum(np.linalg.norm(toward, axis=-1, keepdims=True), 1e-9)
+    toward_cam = toward @ pose.rotation  # world direction -> camera frame (R^T v)
+    for i in range(m):
+        j, a, b = int(col[i]), int(start[i]), int(stop[i])
+        if lost[i]:
+            missing[a:b, j] = True
+            continue
+        if snap[i]:
+            rep.meas[a:b, j] = cam_true[a:b, MIRROR[j]] + noise[a:b, j] + r_off[i]
+            rep.flags[a:b, j] |= F_SNAP
+        else:
+            size = r_scale[i] * fc.drift_max_m * drift_scale[j]
+            ramp = 1.0 - np.exp(-(np.arange(b - a) + 1) * dt / fc.drift_tau_s)
+            rep.meas[a:b, j] += (size * ramp)[:, None] * toward_cam[a:b, j]
+            rep.flags[a:b, j] |= F_DRIFT
+        if not tracked[i]:
+            rep.state[a:b, j] = TrackingState.INFERRED
+    return missing
+
+
+def _spikes(fc: FaultConfig, missing: np.ndarray, cam_true: np.ndarray, rep: _Report,
+            rng: np.random.Generator) -> None:
+    """Gross spikes, in place on ``rep`` (never on a joint not given, ``missing`` bool (n, 25));
+    each lands farther than ``gross_threshold_m`` from the truth ``cam_true`` (n, 25, 3) m."""
+    n = missing.shape[0]
+    spike_draw = rng.random((n, N_JOINTS))
+    spike_dir = rng.standard_normal((n, N_JOINTS, 3))
+    spike_len = rng.uniform(*fc.spike_size_m, (n, N_JOINTS))
+    spike_state = rng.random((n, N_JOINTS))
+    if not fc.spikes:
+        return
+    meas, state = rep.meas, rep.state
+    sp = (spike_draw < fc.spike_rate) & ~missing
+    u = spike_dir[sp] / np.linalg.norm(spike_dir[sp], axis=-1, keepdims=True)
+    vec = u * spike_len[sp][:, None]
+    # a spike is gross by construction: it never lands within the threshold of the truth
+    err = meas[sp] + vec - cam_true[sp]
+    short = np.linalg.norm(err, axis=-1) < fc.gross_threshold_m + 0.01
+    vec[short] += u[short] * (fc.gross_threshold_m + 0.05)
+    meas[sp] += vec
+    rep.flags[sp] |= F_SPIKE
+    st = state[sp]
+    st[spike_state[sp] >= fc.spike_reported_tracked] = TrackingState.INFERRED
+    state[sp] = st
+
+
+def _not_given_and_gross(fc: FaultConfig, missing: np.ndarray, cam_true: np.ndarray, rep: _Report) -> None:
+    """In place on ``rep``: joints ``missing`` bool (n, 25) become NaN / NOT_TRACKED; every
+    joint farther than ``gross_threshold_m`` from the truth ``cam_true`` (n, 25, 3) m is GROSS."""
+    meas, flags = rep.meas, rep.flags
+    meas[missing] = np.nan
+    rep.state[missing] = TrackingState.NOT_TRACKED
+    flags[missing] = F_NT
+    err = np.linalg.norm(meas - cam_true, axis=-1)
+    gross = np.isfinite(err) & (err > fc.gross_threshold_m)
+    # a snap that lands within the threshold (the limbs were close) is only an inferred joint
+    small_snap = ((flags & F_SNAP) != 0) & ~gross
+    flags[small_snap] = (flags[small_snap] & ~F_SNAP) | F_DRIFT
+    flags[gross] |= F_GROSS
+
+
 def _measure(
     config: SimConfig, place: SensorPlacement, pose: RigidTransform, walker: Walker,
     true_t_ns: np.ndarray, rng: np.random.Generator,
@@ -132,98 +264,58 @@ def _measure(
     world = walker.joints(true_t_ns * 1e-9)
     inv = pose.inverse()
     cam_true = inv.apply(world)
-    c = pose.translation
-    meas = cam_true.copy()
-    state = np.full((n, N_JOINTS), TrackingState.TRACKED, dtype=np.uint8)
-    flags = np.zeros((n, N_JOINTS), dtype=np.uint16)
-    dt = 1.0 / config.rate_hz
-    # draw every random stream unconditionally so switching one fault off leaves the others
-    # unchanged for the same seed
-    bias = rng.standard_normal((N_JOINTS, 3)) * fc.bias_sigma_m
-    rho = math.exp(-dt / fc.noise_tau_s) if fc.noise_tau_s > 0 else 0.0
-    unit = fm.ar1_noise(rng, (n, N_JOINTS, 3), rho)
-    shared = fm.ar1_noise(rng, (n, len(fm.NOISE_GROUPS), 3), rho)[:, fm.noise_group()]
-    cshare = fc.noise_shared_fraction
-    unit = math.sqrt(1.0 - cshare) * unit + math.sqrt(cshare) * shared
-    if fc.noise:
-        dist = np.linalg.norm(cam_true, axis=-1)
-        sigma = (fc.noise_sigma_m * fm.joint_noise_scale()[None]
-                 * (dist / fc.noise_ref_distance_m) ** fc.noise_distance_exponent
-                 * (1.0 + fc.noise_edge_gain * fm.edge_on(c, world)))
-        unit[..., 2] *= fc.noise_depth_factor  # Kinect error is largest along the depth axis
-        noise = unit * sigma[..., None]
-    else:
-        noise = np.zeros_like(unit)
+    rep = _Report(cam_true.copy(), np.full((n, N_JOINTS), TrackingState.TRACKED, dtype=np.uint8),
+                  np.zeros((n, N_JOINTS), dtype=np.uint16))
+    bias, noise = _noise(config, pose, world, cam_true, rng)
     if fc.bias:
-        meas += bias[None]
-    meas += noise
-    # -- self-occlusion -------------------------------------------------------------------
-    r_kind = rng.random(n * N_JOINTS)  # per-run draws, indexed by run number
-    r_scale = rng.uniform(0.0, 1.0, n * N_JOINTS)
-    r_state = rng.random(n * N_JOINTS)
-    r_off = rng.standard_normal((n * N_JOINTS, 3)) * 0.02
-    missing = ~in_view(cam_true, config.rig)
-    if fc.occlusion:
-        drift_scale, may_snap = fm.occlusion_tables()
-        hidden = fm.hidden_mask(c, world, walker.subject.height_m, fc.occlusion_margin_m,
-                                np.nonzero(drift_scale > 0)[0]) & ~missing
-        col, start, stop = fm.runs(hidden)
-        # long occlusions are several episodes: Kinect re-guesses a hidden joint every so often
-        col, start, stop = fm.split_runs(rng, col, start, stop, fc.occlusion_episode_s * config.rate_hz)
-        m = min(col.size, r_kind.size)
-        col, start, stop = col[:m], start[:m], stop[:m]
-        k = np.arange(m)
-        snap = (r_kind[k] < fc.snap_probability) & may_snap[col]
-        lost = (~snap) & (r_kind[k] > 1.0 - fc.not_tracked_probability)
-        tracked = r_state[k] < fc.inferred_reported_tracked
-        toward = c - world  # towards the sensor: the visible side of the body
-        toward[..., 1] = 0.0
-        toward /= np.maximum(np.linalg.norm(toward, axis=-1, keepdims=True), 1e-9)
-        toward_cam = toward @ pose.rotation  # world direction -> camera frame (R^T v)
-        for i in range(m):
-            j, a, b = int(col[i]), int(start[i]), int(stop[i])
-            if lost[i]:
-                missing[a:b, j] = True
-                continue
-            if snap[i]:
-                meas[a:b, j] = cam_true[a:b, MIRROR[j]] + noise[a:b, j] + r_off[i]
-                flags[a:b, j] |= F_SNAP
-            else:
-                size = r_scale[i] * fc.drift_max_m * drift_scale[j]
-                ramp = 1.0 - np.exp(-(np.arange(b - a) + 1) * dt / fc.drift_tau_s)
-                meas[a:b, j] += (size * ramp)[:, None] * toward_cam[a:b, j]
-                flags[a:b, j] |= F_DRIFT
-            if not tracked[i]:
-                state[a:b, j] = TrackingState.INFERRED
-    # -- spikes ---------------------------------------------------------------------------
-    spike_draw = rng.random((n, N_JOINTS))
-    spike_dir = rng.standard_normal((n, N_JOINTS, 3))
-    spike_len = rng.uniform(*fc.spike_size_m, (n, N_JOINTS))
-    spike_state = rng.random((n, N_JOINTS))
-    if fc.spikes:
-        sp = (spike_draw < fc.spike_rate) & ~missing
-        u = spike_dir[sp] / np.linalg.norm(spike_dir[sp], axis=-1, keepdims=True)
-        vec = u * spike_len[sp][:, None]
-        # a spike is gross by construction: it never lands within the threshold of the truth
-        err = meas[sp] + vec - cam_true[sp]
-        short = np.linalg.norm(err, axis=-1) < fc.gross_threshold_m + 0.01
-        vec[short] += u[short] * (fc.gross_threshold_m + 0.05)
-        meas[sp] += vec
-        flags[sp] |= F_SPIKE
-        st = state[sp]
-        st[spike_state[sp] >= fc.spike_reported_tracked] = TrackingState.INFERRED
-        state[sp] = st
-    # -- not given / gross label --------------------------------------------------------------
-    meas[missing] = np.nan
-    state[missing] = TrackingState.NOT_TRACKED
-    flags[missing] = F_NT
-    err = np.linalg.norm(meas - cam_true, axis=-1)
-    gross = np.isfinite(err) & (err > fc.gross_threshold_m)
-    # a snap that lands within the threshold (the limbs were close) is only an inferred joint
-    small_snap = ((flags & F_SNAP) != 0) & ~gross
-    flags[small_snap] = (flags[small_snap] & ~F_SNAP) | F_DRIFT
-    flags[gross] |= F_GROSS
-    return meas, state, flags, cam_true, world
+        rep.meas += bias[None]
+    rep.meas += noise
+    missing = _occlusion(config, pose, walker, world, cam_true, noise, rep, rng)
+    _spikes(fc, missing, cam_true, rep, rng)
+    _not_given_and_gross(fc, missing, cam_true, rep)
+    return rep.meas, rep.state, rep.flags, cam_true, world
+
+
+@dataclass(frozen=True, eq=False)
+class _Session:
+    """What every sensor of one simulated session shares.
+
+    Attributes:
+        config: SimConfig; walker: the subject; passers: second-person episodes
+            (``_passers_by``); poses: sensor -> true pose (sensor -> world).
+        truth_t: int64 (n,) ns, the reference's capture instants (the truth frame grid).
+    """
+
+    config: SimConfig
+    walker: Walker
+    passers: list[tuple[int, int, Walker, bool]]
+    poses: dict[str, RigidTransform]
+    truth_t: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _SensorRun:
+    """One simulated sensor: its raw bodies and info, and its truth per kept raw frame (m frames).
+
+    Attributes:
+        raw: RawBodies; info: SensorInfo (true pose as ``known_pose``).
+        faults: uint16 (m, 25) Fault bits; frame_faults: uint16 (m,) FrameFault bits.
+        true_t: int64 (m,) ns capture instants; host: int64 (m,) ns host timestamps.
+        offset: host clock offset (ns); drift: host clock drift (s/s).
+        sensor_truth: float64 (m, 25, 3) m, true joints (true labels) in the sensor frame.
+        slot: int8 (m,), the subject's body slot, -1 where absent.
+    """
+
+    raw: RawBodies
+    info: SensorInfo
+    faults: np.ndarray
+    frame_faults: np.ndarray
+    true_t: np.ndarray
+    host: np.ndarray
+    offset: int
+    drift: float
+    sensor_truth: np.ndarray
+    slot: np.ndarray
 
 
 def simulate(config: SimConfig | None = None) -> SimResult:
@@ -232,145 +324,192 @@ def simulate(config: SimConfig | None = None) -> SimResult:
     Raises ParameterError (from the config classes) for impossible parameters.
     """
     config = config or SimConfig()
-    fc = config.faults
     rig = config.rig
     n = config.n_frames
     period = 1e9 / config.rate_hz
-    ref = rig.reference_name
     ss = np.random.SeedSequence(config.seed)
     # children: 0 subject, 1 second person, 2.. one per sensor (stable when sensors are added)
     kids = ss.spawn(2 + len(rig.sensors))
     walker = make_walker(config.subject, np.random.default_rng(kids[0]), config.duration_s)
     passers = _passers_by(config, np.random.default_rng(kids[1]))
     poses = rig_poses(rig)
-    k = np.arange(n)
-    truth_t = np.round(k * period).astype(np.int64)
-
-    raws: dict[str, RawBodies] = {}
-    infos: dict[str, SensorInfo] = {}
-    faults: dict[str, np.ndarray] = {}
-    frame_faults: dict[str, np.ndarray] = {}
-    true_ts: dict[str, np.ndarray] = {}
-    host_ts: dict[str, np.ndarray] = {}
-    offsets: dict[str, int] = {}
-    drifts: dict[str, float] = {}
-    sensor_truth: dict[str, np.ndarray] = {}
-    slots: dict[str, np.ndarray] = {}
-    for si, place in enumerate(rig.sensors):
-        s = place.name
-        rng = np.random.default_rng(kids[2 + si])
-        pose = poses[s]
-        phase = 0 if s == ref else int(rng.integers(0, int(period)))
-        true_t = truth_t + phase
-        meas, state, flags, cam_true, world = _measure(config, place, pose, walker, true_t, rng)
-        fflags = np.zeros(n, dtype=np.uint16)
-        # -- a passer-by hides the subject's joints behind them (pure geometry, no draws) --------
-        passer_world = [pw.joints(true_t[a:b] * 1e-9) for a, b, pw, _ in passers]
-        passer_lost = np.zeros(n, dtype=bool)
-        for (a, b, pw, _), pwj in zip(passers, passer_world):
-            hid = fm.hidden_by_other(pose.translation, world[a:b], pwj, pw.subject.height_m, fc.occlusion_margin_m)
-            # mostly covered: Kinect loses the body; partly: the covered joints are not given
-            gone = hid.mean(axis=1) > 0.5
-            passer_lost[a:b] = gone
-            hid[gone] = False
-            sub = (slice(a, b),)
-            m_, s_, f_ = meas[sub], state[sub], flags[sub]
-            m_[hid] = np.nan
-            s_[hid] = TrackingState.NOT_TRACKED
-            f_[hid] = F_NT
-        # -- relabelling ------------------------------------------------------------------
-        edge = float(np.mean(fm.edge_on(pose.translation, world, np.array([J["SpineBase"]]))))
-        swap_eps = fm.episodes(rng, n, config.rate_hz, fc.leg_swap_rate_per_s * edge, fc.leg_swap_duration_s)
-        if fc.leg_swap and edge >= fc.leg_swap_min_edge_on:
-            swap = fm.mask_from(swap_eps, n)
-            meas[swap] = meas[swap][:, LEG_MIRROR]
-            state[swap] = state[swap][:, LEG_MIRROR]
-            flags[swap] = flags[swap][:, LEG_MIRROR]
-            flags[np.ix_(swap, LEG_JOINTS)] |= F_SWAP
-        mirrored = fc.mirror and facing_angle_deg(place) > fc.mirror_min_azimuth_deg
-        if mirrored:  # Kinect assumes the body faces it: left/right exchanged all along
-            meas, state, flags = meas[:, MIRROR], state[:, MIRROR], flags[:, MIRROR] | F_MIRROR
-        # -- lost bodies, second person, drops ------------------------------------------------
-        lost_eps = fm.episodes(rng, n, config.rate_hz, fc.body_lost_rate_per_s, fc.body_lost_duration_s)
-        lost = fm.mask_from(lost_eps, n) if fc.body_lost else np.zeros(n, dtype=bool)
-        lost |= passer_lost
-        fflags[lost] |= np.uint16(FrameFault.BODY_LOST)
-        flags[lost] = F_NT | (F_MIRROR if mirrored else np.uint16(0))
-        # a new tracking id after every lost episode, as the Kinect SDK does
-        sub_id = KINECT_ID_BASE + 1 + np.cumsum(np.concatenate([[0], (lost[1:] & ~lost[:-1])]))
-        second = np.full((n, N_JOINTS, 3), np.nan)
-        second_on = np.zeros(n, dtype=bool)
-        second_first = np.zeros(n, dtype=bool)
-        second_id = np.zeros(n, dtype=np.uint64)
-        for e, ((a, b, pw, first), pwj) in enumerate(zip(passers, passer_world)):
-            cam2 = pose.inverse().apply(pwj)
-            cam2 = cam2 + rng.standard_normal(cam2.shape) * fc.noise_sigma_m * fc.noise
-            vis = in_view(cam2[:, J["SpineBase"]], rig)
-            jv = in_view(cam2, rig)
-            cam2[~jv] = np.nan
-            idx = np.arange(a, b)[vis]
-            second[idx] = cam2[vis]
-            second_on[idx] = True
-            second_first[idx] = first
-            second_id[idx] = KINECT_ID_BASE + 1000 + e
-        fflags[second_on] |= np.uint16(FrameFault.SECOND_PERSON)
-        drop_draw = rng.random(n)
-        keep = ~(drop_draw < fc.drop_rate) if fc.drops else np.ones(n, dtype=bool)
-        kept = np.nonzero(keep)[0]
-        before = np.concatenate([[False], ~keep[:-1]])  # previous frame was dropped
-        dropped_before = np.zeros(n, dtype=bool)
-        # mark the first kept frame after each run of drops
-        run_end = before & keep
-        dropped_before[run_end] = True
-        fflags[dropped_before] |= np.uint16(FrameFault.DROPPED_BEFORE)
-        # -- clocks -------------------------------------------------------------------------
-        offset, drift, jitter = _clock(fc, rng)
-        jit = rng.standard_normal(n) * jitter
-        host = true_t + offset + np.round(drift * true_t + jit).astype(np.int64)
-        host = np.maximum.accumulate(host + np.arange(n)) - np.arange(n)  # strictly increasing
-        device_epoch = int(rng.integers(10**9, 10**12))
-        device = device_epoch + np.round(k * period).astype(np.int64)
-        # -- assemble bodies --------------------------------------------------------------------
-        subj_on = ~lost
-        counts = (subj_on.astype(np.int16) + second_on.astype(np.int16))[kept]
-        mb = 2 if second_on[kept].any() else 1
-        m = kept.size
-        pos = np.full((m, mb, N_JOINTS, 3), np.nan)
-        st = np.zeros((m, mb, N_JOINTS), dtype=np.uint8)
-        ids = np.zeros((m, mb), dtype=np.uint64)
-        so, sec, sf = subj_on[kept], second_on[kept], second_first[kept]
-        # slot of the subject: 0 unless the second person is listed first
-        subj_slot = np.where(sec & sf & so, 1, 0)
-        sec_slot = np.where(so & ~sf, 1, 0)
-        rows = np.arange(m)
-        pos[rows[so], subj_slot[so]] = meas[kept][so]
-        st[rows[so], subj_slot[so]] = state[kept][so]
-        ids[rows[so], subj_slot[so]] = sub_id[kept][so].astype(np.uint64)
-        if mb == 2:
-            sec2 = second[kept]
-            pos[rows[sec], sec_slot[sec]] = sec2[sec]
-            st[rows[sec], sec_slot[sec]] = np.where(np.isfinite(sec2[sec]).all(-1), TrackingState.TRACKED,
-                                                    TrackingState.NOT_TRACKED)
-            ids[rows[sec], sec_slot[sec]] = second_id[kept][sec]
-        raws[s] = RawBodies(s, host[kept], device[kept], counts, ids, pos, st, KINECT_V2)
-        infos[s] = SensorInfo(sensor=s, model="kinect_v2", serial=f"SIM{si + 1:04d}",
-                              nominal_rate_hz=float(config.rate_hz), joint_set=KINECT_V2,
-                              known_pose=pose, source="simulate")
-        faults[s] = flags[kept]
-        frame_faults[s] = fflags[kept]
-        true_ts[s] = true_t[kept]
-        host_ts[s] = host[kept]
-        offsets[s] = offset
-        drifts[s] = drift
-        sensor_truth[s] = cam_true[kept]
-        slots[s] = np.where(so, subj_slot, -1).astype(np.int8)
+    session = _Session(config, walker, passers, poses, np.round(np.arange(n) * period).astype(np.int64))
+    runs = {place.name: _simulate_sensor(session, si, place, np.random.default_rng(kids[2 + si]))
+            for si, place in enumerate(rig.sensors)}
     # one frame more than the sensors have, so every sensor frame (phase < one period) lies
     # inside the truth grid and interpolates without extrapolation
     grid = np.round(np.arange(n + 1) * period).astype(np.int64)
     truth = Truth(
         t_ns=grid, world=walker.joints(grid * 1e-9), poses=poses,
-        clock_offset_ns=offsets, clock_drift=drifts, faults=faults, frame_faults=frame_faults,
-        true_t_ns=true_ts, host_t_ns=host_ts, joint_set=KINECT_V2,
+        clock_offset_ns={s: r.offset for s, r in runs.items()}, clock_drift={s: r.drift for s, r in runs.items()},
+        faults={s: r.faults for s, r in runs.items()}, frame_faults={s: r.frame_faults for s, r in runs.items()},
+        true_t_ns={s: r.true_t for s, r in runs.items()}, host_t_ns={s: r.host for s, r in runs.items()},
+        joint_set=KINECT_V2,
     )
-    return SimResult(raws=raws, infos=infos, truth=truth, reference=ref, sensor_truth=sensor_truth,
-                     subject_slot=slots, config=config)
+    return SimResult(raws={s: r.raw for s, r in runs.items()}, infos={s: r.info for s, r in runs.items()},
+                     truth=truth, reference=rig.reference_name,
+                     sensor_truth={s: r.sensor_truth for s, r in runs.items()},
+                     subject_slot={s: r.slot for s, r in runs.items()}, config=config)
+
+
+def _simulate_sensor(session: _Session, si: int, place: SensorPlacement, rng: np.random.Generator) -> _SensorRun:
+    """Steps 1-7 of the module docstring for sensor number ``si`` (its own random stream ``rng``)."""
+    config = session.config
+    fc = config.faults
+    n = config.n_frames
+    period = 1e9 / config.rate_hz
+    s = place.name
+    pose = session.poses[s]
+    phase = 0 if s == config.rig.reference_name else int(rng.integers(0, int(period)))
+    true_t = session.truth_t + phase
+    meas, state, flags, cam_true, world = _measure(config, place, pose, session.walker, true_t, rng)
+    rep = _Report(meas, state, flags)
+    fflags = np.zeros(n, dtype=np.uint16)
+    passer_world = [pw.joints(true_t[a:b] * 1e-9) for a, b, pw, _ in session.passers]
+    passer_lost = _hidden_by_passers(fc, pose, world, session.passers, passer_world, rep)
+    rep, mirrored = _relabel(config, place, pose, world, rep, rng)
+    # -- lost bodies, second person, drops ------------------------------------------------
+    lost_eps = fm.episodes(rng, n, config.rate_hz, fc.body_lost_rate_per_s, fc.body_lost_duration_s)
+    lost = fm.mask_from(lost_eps, n) if fc.body_lost else np.zeros(n, dtype=bool)
+    lost |= passer_lost
+    fflags[lost] |= np.uint16(FrameFault.BODY_LOST)
+    rep.flags[lost] = F_NT | (F_MIRROR if mirrored else np.uint16(0))
+    second = _second_person(config, pose, session.passers, passer_world, rng)
+    fflags[second.on] |= np.uint16(FrameFault.SECOND_PERSON)
+    drop_draw = rng.random(n)
+    keep = ~(drop_draw < fc.drop_rate) if fc.drops else np.ones(n, dtype=bool)
+    kept = np.nonzero(keep)[0]
+    before = np.concatenate([[False], ~keep[:-1]])  # previous frame was dropped
+    dropped_before = np.zeros(n, dtype=bool)
+    # mark the first kept frame after each run of drops
+    run_end = before & keep
+    dropped_before[run_end] = True
+    fflags[dropped_before] |= np.uint16(FrameFault.DROPPED_BEFORE)
+    # -- clocks -------------------------------------------------------------------------
+    offset, drift, jitter = _clock(fc, rng)
+    jit = rng.standard_normal(n) * jitter
+    host = true_t + offset + np.round(drift * true_t + jit).astype(np.int64)
+    host = np.maximum.accumulate(host + np.arange(n)) - np.arange(n)  # strictly increasing
+    device_epoch = int(rng.integers(10**9, 10**12))
+    device = device_epoch + np.round(np.arange(n) * period).astype(np.int64)
+    raw, slot = _bodies(s, host, device, rep, lost, second, kept)
+    info = SensorInfo(sensor=s, model="kinect_v2", serial=f"SIM{si + 1:04d}",
+                      nominal_rate_hz=float(config.rate_hz), joint_set=KINECT_V2,
+                      known_pose=pose, source="simulate")
+    return _SensorRun(raw=raw, info=info, faults=rep.flags[kept], frame_faults=fflags[kept], true_t=true_t[kept],
+                      host=host[kept], offset=offset, drift=drift, sensor_truth=cam_true[kept], slot=slot)
+
+
+def _hidden_by_passers(fc: FaultConfig, pose: RigidTransform, world: np.ndarray,
+                       passers: list[tuple[int, int, Walker, bool]], passer_world: list[np.ndarray],
+                       rep: _Report) -> np.ndarray:
+    """A passer-by hides the subject's joints behind them (pure geometry, no draws), in place
+    on ``rep``. ``world`` (n, 25, 3) m: the subject; ``passer_world``: each episode's passer
+    (its frames, 25, 3) m, world frame. Returns bool (n,): frames where the body is mostly
+    covered (Kinect loses it); partly covered joints are not given."""
+    passer_lost = np.zeros(world.shape[0], dtype=bool)
+    for (a, b, pw, _), pwj in zip(passers, passer_world):
+        hid = fm.hidden_by_other(pose.translation, world[a:b], pwj, pw.subject.height_m, fc.occlusion_margin_m)
+        # mostly covered: Kinect loses the body; partly: the covered joints are not given
+        gone = hid.mean(axis=1) > 0.5
+        passer_lost[a:b] = gone
+        hid[gone] = False
+        sub = (slice(a, b),)
+        m_, s_, f_ = rep.meas[sub], rep.state[sub], rep.flags[sub]
+        m_[hid] = np.nan
+        s_[hid] = TrackingState.NOT_TRACKED
+        f_[hid] = F_NT
+    return passer_lost
+
+
+def _relabel(config: SimConfig, place: SensorPlacement, pose: RigidTransform, world: np.ndarray, rep: _Report,
+             rng: np.random.Generator) -> tuple[_Report, bool]:
+    """Leg swaps (side views: episodes at a rate growing with how edge-on the pelvis is seen),
+    then whole-body mirroring (sensors behind the subject). Returns (the relabelled report,
+    mirrored); leg swaps are applied in place."""
+    fc = config.faults
+    n = world.shape[0]
+    meas, state, flags = rep.meas, rep.state, rep.flags
+    edge = float(np.mean(fm.edge_on(pose.translation, world, np.array([J["SpineBase"]]))))
+    swap_eps = fm.episodes(rng, n, config.rate_hz, fc.leg_swap_rate_per_s * edge, fc.leg_swap_duration_s)
+    if fc.leg_swap and edge >= fc.leg_swap_min_edge_on:
+        swap = fm.mask_from(swap_eps, n)
+        meas[swap] = meas[swap][:, LEG_MIRROR]
+        state[swap] = state[swap][:, LEG_MIRROR]
+        flags[swap] = flags[swap][:, LEG_MIRROR]
+        flags[np.ix_(swap, LEG_JOINTS)] |= F_SWAP
+    mirrored = fc.mirror and facing_angle_deg(place) > fc.mirror_min_azimuth_deg
+    if mirrored:  # Kinect assumes the body faces it: left/right exchanged all along
+        return _Report(meas[:, MIRROR], state[:, MIRROR], flags[:, MIRROR] | F_MIRROR), True
+    return rep, False
+
+
+@dataclass(frozen=True, eq=False)
+class _Second:
+    """The second person as one sensor reports them, on the truth frame grid (n frames).
+
+    Attributes:
+        pos: float64 (n, 25, 3) m, sensor frame (NaN: not seen or not in view).
+        on: bool (n,), the second person is reported; first: bool (n,), listed before the subject.
+        ids: uint64 (n,), their tracking id.
+    """
+
+    pos: np.ndarray
+    on: np.ndarray
+    first: np.ndarray
+    ids: np.ndarray
+
+
+def _second_person(config: SimConfig, pose: RigidTransform, passers: list[tuple[int, int, Walker, bool]],
+                   passer_world: list[np.ndarray], rng: np.random.Generator) -> _Second:
+    """The passers-by as this sensor reports them (with noise), where their pelvis is in view."""
+    fc = config.faults
+    n = config.n_frames
+    rig = config.rig
+    second = np.full((n, N_JOINTS, 3), np.nan)
+    second_on = np.zeros(n, dtype=bool)
+    second_first = np.zeros(n, dtype=bool)
+    second_id = np.zeros(n, dtype=np.uint64)
+    for e, ((a, b, _pw, first), pwj) in enumerate(zip(passers, passer_world)):
+        cam2 = pose.inverse().apply(pwj)
+        cam2 = cam2 + rng.standard_normal(cam2.shape) * fc.noise_sigma_m * fc.noise
+        vis = in_view(cam2[:, J["SpineBase"]], rig)
+        jv = in_view(cam2, rig)
+        cam2[~jv] = np.nan
+        idx = np.arange(a, b)[vis]
+        second[idx] = cam2[vis]
+        second_on[idx] = True
+        second_first[idx] = first
+        second_id[idx] = KINECT_ID_BASE + 1000 + e
+    return _Second(second, second_on, second_first, second_id)
+
+
+def _bodies(s: str, host: np.ndarray, device: np.ndarray, rep: _Report, lost: np.ndarray, second: _Second,
+            kept: np.ndarray) -> tuple[RawBodies, np.ndarray]:
+    """(RawBodies of the ``kept`` frames, int8 (m,) the subject's slot, -1 where absent):
+    the subject (a new tracking id after every lost episode, as the Kinect SDK does) and the
+    second person in up to two body slots. ``host``, ``device``: int64 (n,) ns timestamps."""
+    sub_id = KINECT_ID_BASE + 1 + np.cumsum(np.concatenate([[0], (lost[1:] & ~lost[:-1])]))
+    subj_on = ~lost
+    counts = (subj_on.astype(np.int16) + second.on.astype(np.int16))[kept]
+    mb = 2 if second.on[kept].any() else 1
+    m = kept.size
+    pos = np.full((m, mb, N_JOINTS, 3), np.nan)
+    st = np.zeros((m, mb, N_JOINTS), dtype=np.uint8)
+    ids = np.zeros((m, mb), dtype=np.uint64)
+    so, sec, sf = subj_on[kept], second.on[kept], second.first[kept]
+    # slot of the subject: 0 unless the second person is listed first
+    subj_slot = np.where(sec & sf & so, 1, 0)
+    sec_slot = np.where(so & ~sf, 1, 0)
+    rows = np.arange(m)
+    pos[rows[so], subj_slot[so]] = rep.meas[kept][so]
+    st[rows[so], subj_slot[so]] = rep.state[kept][so]
+    ids[rows[so], subj_slot[so]] = sub_id[kept][so].astype(np.uint64)
+    if mb == 2:
+        sec2 = second.pos[kept]
+        pos[rows[sec], sec_slot[sec]] = sec2[sec]
+        st[rows[sec], sec_slot[sec]] = np.where(np.isfinite(sec2[sec]).all(-1), TrackingState.TRACKED,
+                                                TrackingState.NOT_TRACKED)
+        ids[rows[sec], sec_slot[sec]] = second.ids[kept][sec]
+    raw = RawBodies(s, host[kept], device[kept], counts, ids, pos, st, KINECT_V2)
+    return raw, np.where(so, subj_slot, -1).astype(np.int8)
