@@ -203,9 +203,19 @@ class Walker:
         """True joint positions, float64 (n, 25, 3), metres, world frame, at times t_s (n,) seconds."""
         t = np.asarray(t_s, dtype=np.float64)
         n = t.shape[0]
-        L, sub = self.lengths, self.subject
         ph = self.phase(t)
+        rel, yaw, base_y = self._lower_body(ph, self._legs(ph))
+        rel.update(self._upper_body(ph, yaw))
         out = np.empty((n, N_JOINTS, 3))
+        for name, v in rel.items():
+            out[:, J[name]] = v
+        return self._placed(out, t, ph, base_y)
+
+    def _legs(self, ph: np.ndarray) -> dict[str, dict[str, np.ndarray]]:
+        """side ("Left", "Right") -> leg point (knee, ankle, foot, heel, toe) -> float64 (n, 3) m
+        from the hip (x forward, y up, z to the right), at gait phases ``ph`` (n,) cycles: the
+        sagittal chain (with the limp and the stride-to-stride variability) turned by hip adduction."""
+        L, sub = self.lengths, self.subject
         legs = {}
         limp = sub.limp
         leg = L["thigh"] + L["shank"] + L["ankle_height"]
@@ -231,7 +241,15 @@ class Walker:
             add = (HIP_ADDUCTION(p) - abd) * (-1.0 if side == "Left" else 1.0)
             ca, sa = np.cos(add), np.sin(add)
             legs[side] = {k: np.stack([v[:, 0], v[:, 1] * ca, v[:, 1] * sa], -1) for k, v in sag.items()}
-        # pelvis: rotation (yaw; left hip forward at left heel strike), obliquity, sway
+        return legs
+
+    def _lower_body(self, ph: np.ndarray, legs: dict[str, dict[str, np.ndarray]]
+                    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """(joint name -> float64 (n, 3) m from SpineBase for the hips, knees, ankles and feet;
+        pelvis yaw (n,) rad; SpineBase height (n,) m that puts the lowest foot point on the belt).
+        The pelvis rotates (yaw; left hip forward at left heel strike) and tilts (obliquity)."""
+        L, sub = self.lengths, self.subject
+        n = ph.shape[0]
         w = 2 * np.pi * ph
         yaw = -np.radians(sub.pelvis_rotation_deg) * np.cos(w)
         # the swing-side hip drops: left swing is 60-100 % of the left cycle
@@ -255,15 +273,21 @@ class Walker:
         c = np.stack(contact, -1)
         tau = 0.004
         lowest = -tau * np.log(np.exp(-(c - c.min(-1, keepdims=True)) / tau).sum(-1)) + c.min(-1)
-        base_y = -lowest
-        # trunk: forward lean, counter-rotating thorax
+        return rel, yaw, -lowest
+
+    def _upper_body(self, ph: np.ndarray, yaw: np.ndarray) -> dict[str, np.ndarray]:
+        """joint name -> float64 (n, 3) m from SpineBase for the spine, neck, head and arms:
+        forward lean, a thorax counter-rotating to the pelvis ``yaw`` (n,) rad, arms swinging
+        against the legs at gait phases ``ph`` (n,) cycles."""
+        L, sub = self.lengths, self.subject
+        n = ph.shape[0]
         R_trunk = _rot_y(-0.6 * yaw) @ _rot_z(np.full(n, -np.radians(sub.trunk_lean_deg)))
         up = np.array([0.0, 1.0, 0.0])
         mid = _mv(R_trunk, np.broadcast_to(up * L["base_to_mid"], (n, 3)))
         sh = mid + _mv(R_trunk, np.broadcast_to(up * L["mid_to_shoulder"], (n, 3)))
         neck = sh + _mv(R_trunk, np.broadcast_to(up * L["shoulder_to_neck"], (n, 3)))
         head = neck + _mv(R_trunk, np.broadcast_to(up * L["neck_to_head"], (n, 3)))
-        rel.update({"SpineBase": np.zeros((n, 3)), "SpineMid": mid, "SpineShoulder": sh, "Neck": neck, "Head": head})
+        rel = {"SpineBase": np.zeros((n, 3)), "SpineMid": mid, "SpineShoulder": sh, "Neck": neck, "Head": head}
         swing = np.radians(sub.arm_swing_deg)
         for side, sgn, off in (("Left", -1.0, 0.0), ("Right", 1.0, 0.5)):
             shoulder = sh + _mv(R_trunk, np.broadcast_to(
@@ -285,8 +309,14 @@ class Walker:
             thumb = wrist + L["wrist_to_thumb"] * thumb_dir
             rel.update({f"Shoulder{side}": shoulder, f"Elbow{side}": elbow, f"Wrist{side}": wrist,
                         f"Hand{side}": hand, f"HandTip{side}": tip, f"Thumb{side}": thumb})
-        for name, v in rel.items():
-            out[:, J[name]] = v
+        return rel
+
+    def _placed(self, out: np.ndarray, t: np.ndarray, ph: np.ndarray, base_y: np.ndarray) -> np.ndarray:
+        """The body ``out`` float64 (n, 25, 3) m (from SpineBase) placed in the world frame at
+        times ``t`` (n,) s: SpineBase at height ``base_y`` (n,) m, swaying towards the stance leg,
+        wandering on the belt; turned to the heading and travelling for a passer-by."""
+        sub = self.subject
+        n = t.shape[0]
         # place the pelvis: sway towards the stance leg (left stance peaks ~30 % of its cycle)
         lateral = -sub.lateral_sway_m * np.cos(2 * np.pi * (ph - 0.3))
         pos = np.stack([
