@@ -134,6 +134,100 @@ def _plane(pts: np.ndarray, up: np.ndarray, min_spread_m: float) -> tuple[np.nda
     return n, float(n @ c), float(np.sqrt(np.mean(((pts - c) @ n) ** 2))), bool(degenerate)
 
 
+def _flat(v: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """``v`` (3,) or (k, 3) with its component along the unit ``up`` removed (onto the floor)."""
+    return v - np.outer(v @ up, up) if v.ndim == 2 else v - (v @ up) * up
+
+
+def _first_up(pos: np.ndarray, ok: np.ndarray, feet: list[int], pel: int) -> np.ndarray:
+    """Step 1: unit (3,) mean direction from the ankles to the pelvis (input frame).
+
+    Raises StageError when no frame has both the pelvis and a foot.
+    """
+    d = [pos[:, pel] - pos[:, f] for f in feet]
+    m = [ok[:, pel] & ok[:, f] for f in feet]
+    rel = np.concatenate([d[k][m[k]] for k in range(2)])
+    if rel.shape[0] == 0:
+        raise StageError("lab frame: no frame has both the pelvis and a foot")
+    return _unit(rel.mean(axis=0))
+
+
+def _floor_plane(pos: np.ndarray, ok: np.ndarray, feet: list[int], up0: np.ndarray, prm: LabFrameParams
+                 ) -> tuple[np.ndarray, float, float, bool, list[np.ndarray]]:
+    """Step 2: the ankles' stance plane, refitted ``prm.iterations`` times.
+
+    Returns (unit normal (3,) oriented along ``up0``, offset d (m, ``n . x = d``), RMS residual
+    (m), degenerate (feet standing still), stance bool (n,) per ankle).
+    Raises StageError with fewer than ``prm.min_stance`` stance samples, or when the plane's
+    normal is more than ``prm.max_body_tilt_deg`` from ``up0``.
+    """
+    up = up0
+    d0 = 0.0
+    for _ in range(max(1, prm.iterations)):
+        stance = [_stance(pos[:, f], ok[:, f], up, d0, prm) for f in feet]
+        pts = np.concatenate([pos[stance[k], feet[k]] for k in range(2)])
+        if pts.shape[0] < prm.min_stance:
+            msg = (f"lab frame: only {pts.shape[0]} stance samples of the feet (need {prm.min_stance}); "
+                   "is the subject walking or standing in view?")
+            raise StageError(msg)
+        up, d0, rms, degenerate = _plane(pts, up, prm.min_spread_m)
+    tilt = float(np.degrees(np.arccos(np.clip(up @ up0, -1.0, 1.0))))
+    if tilt > prm.max_body_tilt_deg:
+        msg = (f"lab frame: the feet's stance samples do not lie on a floor under the body (plane normal "
+               f"{tilt:.0f} deg from the feet-to-pelvis direction, at most {prm.max_body_tilt_deg:g}); not a walk?")
+        raise StageError(msg)
+    return up, d0, rms, degenerate, stance
+
+
+@dataclass(frozen=True, eq=False)
+class _FootMotion:
+    """Step 4's evidence: the stance feet's velocity relative to the pelvis's mean travel.
+
+    Attributes:
+        mean: float64 (3,) m/frame, the run-length-weighted mean stance-run slope (input frame).
+        speed: |mean| (m/frame); consistency: |mean| / mean |slope| (1 = all one way).
+        runs: the number of stance runs that gave a slope.
+    """
+
+    mean: np.ndarray
+    speed: float
+    consistency: float
+    runs: int
+
+
+def _foot_motion(pos: np.ndarray, ok: np.ndarray, feet: list[int], stance: list[np.ndarray], pel: int,
+                 min_run: int) -> _FootMotion:
+    """The stance ankles' mean motion relative to the pelvis's mean travel (see ``_FootMotion``)."""
+    pidx = np.flatnonzero(ok[:, pel])
+    travel = ((pos[pidx[-1], pel] - pos[pidx[0], pel]) / max(1, pidx[-1] - pidx[0])) if pidx.size > 1 else np.zeros(3)
+    slopes, lens = [], []
+    for k, f in enumerate(feet):
+        sl, ln = _stance_velocity(pos[:, f], stance[k], min_run)
+        slopes.append(sl - travel)
+        lens.append(ln)
+    v, w = np.concatenate(slopes), np.concatenate(lens)
+    vm = (v * w[:, None]).sum(axis=0) / w.sum() if w.size else np.zeros(3)
+    speed = float(np.linalg.norm(vm))
+    consistency = speed / float((np.linalg.norm(v, axis=1) * w).sum() / w.sum()) if w.size else 0.0
+    return _FootMotion(vm, speed, consistency, int(w.size))
+
+
+def _forward(pos: np.ndarray, ok: np.ndarray, hips: tuple[int, int], up: np.ndarray, motion: _FootMotion
+             ) -> tuple[np.ndarray, str]:
+    """Step 4: (unit x (3,) on the floor, input frame; "walking" or "facing"): minus the stance
+    feet's motion when consistent, else the facing direction from the hips.
+
+    Raises StageError when neither gives a direction.
+    """
+    hm = ok[:, hips[0]] & ok[:, hips[1]]
+    right = _flat((pos[hm, hips[1]] - pos[hm, hips[0]]).mean(axis=0), up) if hm.any() else np.zeros(3)
+    if motion.runs >= 2 and motion.consistency > 0.3 and motion.speed > 1e-3:
+        return _unit(_flat(-motion.mean, up)), "walking"
+    if np.linalg.norm(right) > 0:
+        return _unit(np.cross(up, _unit(right))), "facing"  # x = y cross z, z = the subject's right
+    raise StageError("lab frame: neither walking motion nor both hips to find the forward direction")
+
+
 def lab_frame(positions: np.ndarray, valid: np.ndarray, joint_set: JointSet,
               params: LabFrameParams | None = None) -> tuple[np.ndarray, dict[str, Any]]:
     """The transform from the series' frame to the lab frame, and how it was found.
@@ -169,73 +263,28 @@ def lab_frame(positions: np.ndarray, valid: np.ndarray, joint_set: JointSet,
     pel = role(joint_set, "pelvis")
     hips = (role(joint_set, "hip_l"), role(joint_set, "hip_r"))
 
-    # 1. first up: feet -> pelvis
-    d = [pos[:, pel] - pos[:, f] for f in feet]
-    m = [ok[:, pel] & ok[:, f] for f in feet]
-    rel = np.concatenate([d[k][m[k]] for k in range(2)])
-    if rel.shape[0] == 0:
-        raise StageError("lab frame: no frame has both the pelvis and a foot")
-    up = up0 = _unit(rel.mean(axis=0))
-    d0 = 0.0
-    stance = [np.zeros(pos.shape[0], dtype=bool)] * 2
-    rms = float("nan")
-    # 2. floor plane from the stance samples, iterated
-    for _ in range(max(1, prm.iterations)):
-        stance = [_stance(pos[:, f], ok[:, f], up, d0, prm) for f in feet]
-        pts = np.concatenate([pos[stance[k], feet[k]] for k in range(2)])
-        if pts.shape[0] < prm.min_stance:
-            msg = (f"lab frame: only {pts.shape[0]} stance samples of the feet (need {prm.min_stance}); "
-                   "is the subject walking or standing in view?")
-            raise StageError(msg)
-        up, d0, rms, degenerate = _plane(pts, up, prm.min_spread_m)
-
-    tilt = float(np.degrees(np.arccos(np.clip(up @ up0, -1.0, 1.0))))
-    if tilt > prm.max_body_tilt_deg:
-        msg = (f"lab frame: the feet's stance samples do not lie on a floor under the body (plane normal "
-               f"{tilt:.0f} deg from the feet-to-pelvis direction, at most {prm.max_body_tilt_deg:g}); not a walk?")
-        raise StageError(msg)
-    # the floor's level: the foot joints' stance heights along the plane's normal
+    # 1.-2. first up: feet -> pelvis; the floor plane from the stance samples, iterated
+    up, d0, rms, degenerate, stance = _floor_plane(pos, ok, feet, _first_up(pos, ok, feet, pel), prm)
+    # 3. the floor's level: the foot joints' stance heights along the plane's normal
     toe_st = [_stance(pos[:, f], ok[:, f], up, 0.0, prm) for f in toes]
     toe_h = np.concatenate([pos[toe_st[k], f] @ up for k, f in enumerate(toes)])
     d_floor = float(np.median(toe_h)) if toe_h.size >= prm.min_stance else d0
     ankle_height = d0 - d_floor
     d0 = d_floor
-
-    def flat(v: np.ndarray) -> np.ndarray:
-        return v - np.outer(v @ up, up) if v.ndim == 2 else v - (v @ up) * up
-
-    # 3. walking direction: the stance foot moves backwards relative to the pelvis's mean travel
-    pm = ok[:, pel]
-    pidx = np.flatnonzero(pm)
-    travel = ((pos[pidx[-1], pel] - pos[pidx[0], pel]) / max(1, pidx[-1] - pidx[0])) if pidx.size > 1 else np.zeros(3)
-    slopes, lens = [], []
-    for k, f in enumerate(feet):
-        sl, ln = _stance_velocity(pos[:, f], stance[k], prm.min_run)
-        slopes.append(sl - travel)
-        lens.append(ln)
-    v, w = np.concatenate(slopes), np.concatenate(lens)
-    vm = (v * w[:, None]).sum(axis=0) / w.sum() if w.size else np.zeros(3)
-    speed = float(np.linalg.norm(vm))
-    consistency = speed / float((np.linalg.norm(v, axis=1) * w).sum() / w.sum()) if w.size else 0.0
-    hm = ok[:, hips[0]] & ok[:, hips[1]]
-    right = flat((pos[hm, hips[1]] - pos[hm, hips[0]]).mean(axis=0)) if hm.any() else np.zeros(3)
-    if w.size >= 2 and consistency > 0.3 and speed > 1e-3:
-        x = _unit(flat(-vm))
-        method = "walking"
-    elif np.linalg.norm(right) > 0:
-        x = _unit(np.cross(up, _unit(right)))  # x = y cross z, z = the subject's right
-        method = "facing"
-    else:
-        raise StageError("lab frame: neither walking motion nor both hips to find the forward direction")
+    # 4. walking direction: the stance foot moves backwards relative to the pelvis's mean travel
+    motion = _foot_motion(pos, ok, feet, stance, pel, prm.min_run)
+    x, method = _forward(pos, ok, hips, up, motion)
+    # 5. origin: the pelvis's mean position, on the floor
     z = np.cross(x, up)
     R = np.stack([x, up, z])  # rows: the lab axes in the input frame
+    pm = ok[:, pel]
     pelvis = pos[pm, pel].mean(axis=0)
     origin = pelvis - (pelvis @ up - d0) * up
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = -R @ origin
     pel_path = pos[pm, pel]
-    pel_speed = float(np.linalg.norm(flat(np.diff(pel_path, axis=0)).mean(axis=0))) if len(pel_path) > 1 else 0.0
+    pel_speed = float(np.linalg.norm(_flat(np.diff(pel_path, axis=0), up).mean(axis=0))) if len(pel_path) > 1 else 0.0
     diag: dict[str, Any] = {
         "method": method,
         "stance_samples": {joint_set.joints[f]: int(stance[k].sum()) for k, f in enumerate(feet)}
@@ -244,9 +293,9 @@ def lab_frame(positions: np.ndarray, valid: np.ndarray, joint_set: JointSet,
         "floor_rms_m": rms,
         "floor_from": "feet line and body axis" if degenerate else "stance plane",
         "up_tilt_deg": float(np.degrees(np.arccos(np.clip(up[1], -1.0, 1.0)))),
-        "walk_speed_m_per_frame": speed,
-        "direction_consistency": float(consistency),
-        "treadmill": bool(pel_speed < 0.2 * speed) if method == "walking" else False,
+        "walk_speed_m_per_frame": motion.speed,
+        "direction_consistency": float(motion.consistency),
+        "treadmill": bool(pel_speed < 0.2 * motion.speed) if method == "walking" else False,
         "pelvis_height_m": float(pelvis @ up - d0),
     }
     return T, diag
