@@ -32,7 +32,7 @@ import csv
 import io
 import math
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -102,6 +102,37 @@ def read_csv_long(path: str | Path, *, joint_set_name: str | None = None, skip_b
     src = str(path)
     text = read_source_text(path, "utf-8", "CSV text")
     lines = text.splitlines(keepends=True)
+    declared, k = _declared_joint_set(lines, joint_set_name)
+    reader = csv.reader(io.StringIO("".join(lines[k:])))
+    header = _header(reader, src, k)
+    bad = BadFrames(src)
+    rows = _Rows(joint_set(declared) if declared else None, header)
+    bad_keys: set[tuple[str, int]] = set()
+    for row in reader:
+        line = k + reader.line_num
+        if not row or all(not c.strip() for c in row):
+            continue
+        try:
+            rows.add(row, line)
+        except _Bad as err:
+            if not skip_bad_frames:
+                raise format_error(src, line, str(err)) from None
+            key = rows.key
+            if key is None:
+                bad.add(-1, line, f"{err}; row dropped")
+            elif key not in bad_keys:
+                bad_keys.add(key)
+                bad.add(-1, line, f"{err}; frame {key[0]} time_ns={key[1]} left out")
+    for key in bad_keys:
+        rows.frames.pop(key, None)
+    if not rows.frames:
+        raise format_error(src, 0, "no frames (only a header?)")
+    return _assemble(rows.frames, rows.js or joint_set("kinect_v2"), src, bad)
+
+
+def _declared_joint_set(lines: list[str], joint_set_name: str | None) -> tuple[str | None, int]:
+    """(joint set name: ``joint_set_name``, else the first ``# joint_set=NAME`` comment, else
+    None; the number of leading comment lines)."""
     declared = joint_set_name
     k = 0
     while k < len(lines) and lines[k].lstrip().startswith("#"):
@@ -109,8 +140,14 @@ def read_csv_long(path: str | Path, *, joint_set_name: str | None = None, skip_b
         if m and declared is None:
             declared = m.group(1)
         k += 1
-    js: JointSet | None = joint_set(declared) if declared else None
-    reader = csv.reader(io.StringIO("".join(lines[k:])))
+    return declared, k
+
+
+def _header(reader: Iterator[list[str]], src: str, k: int) -> list[str]:
+    """The column names of the header line (line ``k + 1`` of ``src``), stripped.
+
+    Raises FormatError for a missing header, missing or unknown columns.
+    """
     try:
         header = next(reader)
     except StopIteration:
@@ -122,67 +159,64 @@ def read_csv_long(path: str | Path, *, joint_set_name: str | None = None, skip_b
         what = (f"missing column(s) {', '.join(missing)}" if missing else "") + (
             ("; " if missing and unknown else "") + f"unknown column(s) {', '.join(unknown)}" if unknown else "")
         raise format_error(src, k + 1, f"bad header ({what}); expected {','.join(COLUMNS)}[,device_time_ns]")
-    col = {c: header.index(c) for c in header}
-    bad = BadFrames(src)
-    # (sensor, time) -> {"dev": int, "line": int, "bodies": {body_id: {joint: (xyz, state)}}}
-    frames: dict[tuple[str, int], dict] = {}
-    bad_keys: set[tuple[str, int]] = set()
-    for row in reader:
-        line = k + reader.line_num
-        if not row or all(not c.strip() for c in row):
-            continue
-        key: tuple[str, int] | None = None
-        try:
-            if max(col["sensor"], col["time_ns"]) >= len(row):
-                raise _Bad(f"{len(row)} fields, expected {len(header)}")
-            sensor = row[col["sensor"]].strip()
-            if not _SENSOR.match(sensor):
-                raise _Bad(f"sensor name {sensor!r} is empty or has characters other than letters, digits, _.-")
-            t = _int(row[col["time_ns"]], "time_ns")
-            key = (sensor, t)  # from here on a bad row costs its frame
-            if len(row) != len(header):
-                raise _Bad(f"{len(row)} fields, expected {len(header)}")
-            dev = _int(row[col["device_time_ns"]], "device_time_ns") if "device_time_ns" in col else t
-            fr = frames.setdefault(key, {"dev": dev, "line": line, "bodies": {}})
-            if fr["dev"] != dev:
-                raise _Bad(f"device_time_ns {dev} differs from {fr['dev']} earlier in the same frame")
-            body, joint = row[col["body"]].strip(), row[col["joint"]].strip()
-            if body == "" and joint == "":
-                continue  # a frame without bodies
-            bid = _int(body, "body", 0, 2**64 - 1)
-            if bid < 0:
-                raise _Bad(f"body {bid} is negative")
-            if js is None:
-                js = next((s for s in JOINT_SETS.values() if s.has(joint)), None)
-                if js is None:
-                    raise _Bad(f"unknown joint name {joint!r} (not in any joint set: {', '.join(JOINT_SETS)})")
-            if not js.has(joint):
-                raise _Bad(f"unknown joint name {joint!r} for joint set {js.name}")
-            xyz = (_float(row[col["x"]], "x"), _float(row[col["y"]], "y"), _float(row[col["z"]], "z"))
-            if sum(math.isnan(v) for v in xyz) not in (0, 3):
-                raise _Bad("x, y, z must be all given or all empty")
-            st = row[col["state"]].strip().upper()
-            if st not in _STATES:
-                raise _Bad(f"state {st!r} is not 0, 1, 2 or NOT_TRACKED/INFERRED/TRACKED")
-            joints = fr["bodies"].setdefault(bid, {})
-            if joint in joints:
-                raise _Bad(f"joint {joint} of body {bid} given twice in frame time_ns={t} of {sensor}")
-            joints[joint] = (xyz, _STATES[st])
-        except _Bad as err:
-            if not skip_bad_frames:
-                raise format_error(src, line, str(err)) from None
-            if key is None:
-                bad.add(-1, line, f"{err}; row dropped")
-            elif key not in bad_keys:
-                bad_keys.add(key)
-                bad.add(-1, line, f"{err}; frame {key[0]} time_ns={key[1]} left out")
-    for key in bad_keys:
-        frames.pop(key, None)
-    if not frames:
-        raise format_error(src, 0, "no frames (only a header?)")
-    if js is None:
-        js = joint_set("kinect_v2")
-    return _assemble(frames, js, src, bad)
+    return header
+
+
+class _Rows:
+    """Rows gathered into frames, one row at a time.
+
+    ``frames``: (sensor, time_ns) -> {"dev": int, "line": int, "bodies": {body_id: {joint:
+    ((x, y, z) m, state)}}}; ``js``: the joint set (found from the first joint name when not
+    declared); ``key``: the frame of the row last added (None when its sensor or time was
+    unreadable), for the caller's bad-frame accounting.
+    """
+
+    def __init__(self, js: JointSet | None, header: list[str]) -> None:
+        self.js = js
+        self.n_fields = len(header)
+        self.col = {c: header.index(c) for c in header}
+        self.frames: dict[tuple[str, int], dict] = {}
+        self.key: tuple[str, int] | None = None
+
+    def add(self, row: list[str], line: int) -> None:
+        """Add one non-empty row (line number ``line``). Raises _Bad with what is wrong."""
+        col = self.col
+        self.key = None
+        if max(col["sensor"], col["time_ns"]) >= len(row):
+            raise _Bad(f"{len(row)} fields, expected {self.n_fields}")
+        sensor = row[col["sensor"]].strip()
+        if not _SENSOR.match(sensor):
+            raise _Bad(f"sensor name {sensor!r} is empty or has characters other than letters, digits, _.-")
+        t = _int(row[col["time_ns"]], "time_ns")
+        self.key = (sensor, t)  # from here on a bad row costs its frame
+        if len(row) != self.n_fields:
+            raise _Bad(f"{len(row)} fields, expected {self.n_fields}")
+        dev = _int(row[col["device_time_ns"]], "device_time_ns") if "device_time_ns" in col else t
+        fr = self.frames.setdefault(self.key, {"dev": dev, "line": line, "bodies": {}})
+        if fr["dev"] != dev:
+            raise _Bad(f"device_time_ns {dev} differs from {fr['dev']} earlier in the same frame")
+        body, joint = row[col["body"]].strip(), row[col["joint"]].strip()
+        if body == "" and joint == "":
+            return  # a frame without bodies
+        bid = _int(body, "body", 0, 2**64 - 1)
+        if bid < 0:
+            raise _Bad(f"body {bid} is negative")
+        if self.js is None:
+            self.js = next((s for s in JOINT_SETS.values() if s.has(joint)), None)
+            if self.js is None:
+                raise _Bad(f"unknown joint name {joint!r} (not in any joint set: {', '.join(JOINT_SETS)})")
+        if not self.js.has(joint):
+            raise _Bad(f"unknown joint name {joint!r} for joint set {self.js.name}")
+        xyz = (_float(row[col["x"]], "x"), _float(row[col["y"]], "y"), _float(row[col["z"]], "z"))
+        if sum(math.isnan(v) for v in xyz) not in (0, 3):
+            raise _Bad("x, y, z must be all given or all empty")
+        st = row[col["state"]].strip().upper()
+        if st not in _STATES:
+            raise _Bad(f"state {st!r} is not 0, 1, 2 or NOT_TRACKED/INFERRED/TRACKED")
+        joints = fr["bodies"].setdefault(bid, {})
+        if joint in joints:
+            raise _Bad(f"joint {joint} of body {bid} given twice in frame time_ns={t} of {sensor}")
+        joints[joint] = (xyz, _STATES[st])
 
 
 def _assemble(frames: dict, js: JointSet, src: str, bad: BadFrames) -> CsvFile:
