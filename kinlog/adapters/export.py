@@ -226,6 +226,34 @@ def export(path: str | Path, output: str | Path, fmt: str, topics: Sequence[str]
     InputError (topic missing), EmptyInputError (nothing to write), OutputError (output is the
     input or a raw recording), StageError (no lab frame from this data).
     """
+    units = _check_options(fmt, units, rate, frame, max_gap_s, csv_form)
+    long_csv = fmt == "csv" and csv_form == "long"
+    path, output = Path(path), Path(output)
+    _guard_output(output, path)
+    keep_raw, series, names = _selected(path, topics, fmt, long_csv)
+    summary: dict[str, Any] = {"format": fmt, "topics": names, "units": units, "output": str(output)}
+    if series:
+        series, grid = _on_grid(path, series, rate, max_gap_s, frame)
+        summary |= grid
+    elif frame == "lab":
+        raise ParameterError("--frame lab: raw channels are written as recorded, in each sensor's own frame")
+    if fmt == "csv":
+        with atomic_path(output, overwrite=overwrite) as tmp, open(tmp, "w", newline="") as fh:
+            rows = write_csv_long(fh, keep_raw, series) if long_csv else write_csv_wide(fh, series[0], units)
+        side = output.with_name(output.name + ".json")
+        atomic_write_text(side, json.dumps({"source": str(path), "form": csv_form} | summary, indent=2,
+                                           default=str) + "\n", overwrite=overwrite)
+        return summary | {"rows": rows, "form": csv_form, "sidecar": str(side)}
+    _write_mocap(output, fmt, series[0], summary, overwrite)
+    return summary | {"frames": series[0].n_frames, "markers": series[0].n_joints}
+
+
+def _check_options(fmt: str, units: str | None, rate: float | None, frame: str, max_gap_s: float | None,
+                   csv_form: str) -> str:
+    """The units to write (``units``, else m, mm for c3d), after checking every option.
+
+    Raises ParameterError naming the first bad option (see :func:`export`).
+    """
     if fmt not in FORMATS:
         raise ParameterError(f"--format {fmt!r}: expected one of {', '.join(FORMATS)}")
     if frame not in FRAMES:
@@ -242,51 +270,63 @@ def export(path: str | Path, output: str | Path, fmt: str, topics: Sequence[str]
         raise ParameterError(f"--rate must be a positive number of Hz, got {rate}")
     if max_gap_s is not None and not (np.isfinite(max_gap_s) and max_gap_s > 0):
         raise ParameterError(f"--max-gap must be > 0 s, got {max_gap_s}")
-    path, output = Path(path), Path(output)
-    _guard_output(output, path)
+    return units
+
+
+def _selected(path: Path, topics: Sequence[str], fmt: str, long_csv: bool
+              ) -> tuple[list[RawBodies], list[Skeletons], list[str]]:
+    """(raw series kept as recorded, skeleton series to resample, topic names) of ``topics``
+    of ``path``: the long CSV keeps raw channels raw; every other output holds exactly one
+    skeleton series (raw bodies as skeletons).
+
+    Raises ParameterError when a one-skeleton format gets several, EmptyInputError when it has no frames.
+    """
     raws, sks, names = select(path, topics)
     if long_csv:
-        keep_raw, series = raws, list(sks)
+        return raws, list(sks), names
+    series = [raw_as_skeletons(r) for r in raws] + sks
+    if len(series) != 1:
+        what = "the wide CSV" if fmt == "csv" else f"--format {fmt}"
+        msg = (f"{what} holds one skeleton; {len(series)} series selected ({', '.join(names)}): "
+               "pick one with --topic (or --csv-form long for several)")
+        raise ParameterError(msg)
+    if series[0].n_frames == 0:
+        raise EmptyInputError(f"{path}: {names[0]} has no frames")
+    return [], series, names
+
+
+def _on_grid(path: Path, series: list[Skeletons], rate: float | None, max_gap_s: float | None, frame: str
+             ) -> tuple[list[Skeletons], dict[str, Any]]:
+    """``series`` (non-empty) on a uniform grid of ``rate`` Hz (else the nominal rate along
+    the lineage, else 1 / the median frame interval), gaps up to ``max_gap_s`` s bridged (else
+    align's), in the lab frame with ``frame = "lab"``; and the summary entries saying so
+    (``rate_hz``, ``rate_source``, ``max_gap_s``, ``gap_source``, ``frame``, ``source_frame``,
+    ``transform`` 4x4 list, ``lab`` diagnostics)."""
+    src = series[0]
+    rate_source = "--rate"
+    if rate is None:
+        rate, rate_source = nominal_rate(path, src.frame)
+        if not np.isfinite(rate):
+            rate, rate_source = frame_rate(src.t_ns), "1 / median frame interval (no nominal rate recorded)"
+    if max_gap_s is None:
+        max_gap_s, gap_source = gap_bound(path)
     else:
-        keep_raw, series = [], [raw_as_skeletons(r) for r in raws] + sks
-        if len(series) != 1:
-            what = "the wide CSV" if fmt == "csv" else f"--format {fmt}"
-            msg = (f"{what} holds one skeleton; {len(series)} series selected ({', '.join(names)}): "
-                   "pick one with --topic (or --csv-form long for several)")
-            raise ParameterError(msg)
-        if series[0].n_frames == 0:
-            raise EmptyInputError(f"{path}: {names[0]} has no frames")
-    summary: dict[str, Any] = {"format": fmt, "topics": names, "units": units, "output": str(output)}
-    if series:
-        src = series[0]
-        rate_source = "--rate"
-        if rate is None:
-            rate, rate_source = nominal_rate(path, src.frame)
-            if not np.isfinite(rate):
-                rate, rate_source = frame_rate(src.t_ns), "1 / median frame interval (no nominal rate recorded)"
-        if max_gap_s is None:
-            max_gap_s, gap_source = gap_bound(path)
-        else:
-            gap_source = "--max-gap"
-        series = [to_uniform(s, rate, max_gap_s) for s in series if s.n_frames]
-        source_frame = src.frame
-        T, diag = np.eye(4), {}
-        if frame == "lab":
-            series, T, diag = _to_lab(series)
-        summary |= {"rate_hz": rate, "rate_source": rate_source, "max_gap_s": max_gap_s, "gap_source": gap_source,
+        gap_source = "--max-gap"
+    series = [to_uniform(s, rate, max_gap_s) for s in series if s.n_frames]
+    source_frame = src.frame
+    T, diag = np.eye(4), {}
+    if frame == "lab":
+        series, T, diag = _to_lab(series)
+    return series, {"rate_hz": rate, "rate_source": rate_source, "max_gap_s": max_gap_s, "gap_source": gap_source,
                     "frame": series[0].frame if series else source_frame, "source_frame": source_frame,
                     "transform": np.asarray(T).tolist(), "lab": diag}
-    elif frame == "lab":
-        raise ParameterError("--frame lab: raw channels are written as recorded, in each sensor's own frame")
+
+
+def _write_mocap(output: Path, fmt: str, sk: Skeletons, summary: dict[str, Any], overwrite: bool) -> None:
+    """Write ``sk`` as a TRC or C3D file at ``output`` (atomic), its frame, rate source and
+    transform from ``summary`` recorded in the file's header or parameters."""
     meta = {k: summary[k] for k in ("frame", "source_frame", "rate_source") if k in summary}
-    if fmt == "csv":
-        with atomic_path(output, overwrite=overwrite) as tmp, open(tmp, "w", newline="") as fh:
-            rows = write_csv_long(fh, keep_raw, series) if long_csv else write_csv_wide(fh, series[0], units)
-        side = output.with_name(output.name + ".json")
-        atomic_write_text(side, json.dumps({"source": str(path), "form": csv_form} | summary, indent=2,
-                                           default=str) + "\n", overwrite=overwrite)
-        return summary | {"rows": rows, "form": csv_form, "sidecar": str(side)}
-    sk = series[0]
+    units = summary["units"]
     with atomic_path(output, overwrite=overwrite) as tmp:
         if fmt == "trc":
             tmp.write_text(trc_text(sk, summary["rate_hz"], units, output.name,
@@ -294,4 +334,3 @@ def export(path: str | Path, output: str | Path, fmt: str, topics: Sequence[str]
                                     | {"kinlog_transform": _matrix_text(summary["transform"])}))
         else:
             tmp.write_bytes(c3d_bytes(sk, summary["rate_hz"], units, meta | {"transform": summary["transform"]}))
-    return summary | {"frames": sk.n_frames, "markers": sk.n_joints}
