@@ -314,7 +314,8 @@ def _on_grid(path: Path, series: list[Skeletons], rate: float | None, max_gap_s:
         gap_source = "--max-gap"
     series = [to_uniform(s, rate, max_gap_s) for s in series if s.n_frames]
     source_frame = src.frame
-    T, diag = np.eye(4), {}
+    T = np.eye(4)
+    diag: dict[str, Any] = {}
     if frame == "lab":
         series, T, diag = _to_lab(series)
     return series, {"rate_hz": rate, "rate_source": rate_source, "max_gap_s": max_gap_s, "gap_source": gap_source,

@@ -215,7 +215,8 @@ def _parse(cls: Any, data: bytes, path: Path, topic: str) -> Any:
     try:
         return cls.FromString(data)
     except DecodeError as err:
-        raise SchemaError(f"{path}: a message on {topic} does not decode as {cls.DESCRIPTOR.full_name} ({err})") from err
+        msg = f"{path}: a message on {topic} does not decode as {cls.DESCRIPTOR.full_name} ({err})"
+        raise SchemaError(msg) from err
 
 
 def peek_provenance(path: str | Path) -> str | None:

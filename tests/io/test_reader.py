@@ -7,9 +7,9 @@ import pytest
 
 from kinlog.errors import SchemaError
 from kinlog.io import McapOut, Provenance, Recording, codec, read_infos, read_raw, reader
+from kinlog.joints import KINECT_V2
 from kinlog.schemas import kinlog_pb2 as pb
 from kinlog.types import SensorInfo
-from kinlog.joints import KINECT_V2
 from tests.conftest import make_raw
 
 
@@ -56,21 +56,14 @@ def test_decodable_message_reads(tmp_path):
     assert info.sensor == "kinect1" and info.nominal_rate_hz == 15.0
 
 
-def test_foreign_decode_error_in_a_decoder_is_not_a_format_error(good, monkeypatch):
+@pytest.mark.parametrize("error", [DecodeError, RuntimeError])
+def test_a_bug_in_a_decoder_is_not_a_format_error(good, monkeypatch, error):
+    """Another library's DecodeError (only the name is protobuf's) or any other bug propagates."""
     def broken(*_args, **_kw):
-        raise DecodeError("a bug in the decode path")
+        raise error("a bug in the decode path")
 
     monkeypatch.setattr(codec, "decode_raw", broken)
-    with pytest.raises(DecodeError, match="a bug in the decode path"):
-        read_raw(good)
-
-
-def test_other_bug_in_a_decoder_propagates(good, monkeypatch):
-    def broken(*_args, **_kw):
-        raise RuntimeError("a bug in the decode path")
-
-    monkeypatch.setattr(codec, "decode_raw", broken)
-    with pytest.raises(RuntimeError, match="a bug in the decode path"):
+    with pytest.raises(error, match="a bug in the decode path"):
         read_raw(good)
 
 

@@ -408,7 +408,7 @@ def _hidden_by_passers(fc: FaultConfig, pose: RigidTransform, world: np.ndarray,
     (its frames, 25, 3) m, world frame. Returns bool (n,): frames where the body is mostly
     covered (Kinect loses it); partly covered joints are not given."""
     passer_lost = np.zeros(world.shape[0], dtype=bool)
-    for (a, b, pw, _), pwj in zip(passers, passer_world):
+    for (a, b, pw, _), pwj in zip(passers, passer_world, strict=True):
         hid = fm.hidden_by_other(pose.translation, world[a:b], pwj, pw.subject.height_m, fc.occlusion_margin_m)
         # mostly covered: Kinect loses the body; partly: the covered joints are not given
         gone = hid.mean(axis=1) > 0.5
@@ -470,7 +470,7 @@ def _second_person(config: SimConfig, pose: RigidTransform, passers: list[tuple[
     second_on = np.zeros(n, dtype=bool)
     second_first = np.zeros(n, dtype=bool)
     second_id = np.zeros(n, dtype=np.uint64)
-    for e, ((a, b, _pw, first), pwj) in enumerate(zip(passers, passer_world)):
+    for e, ((a, b, _pw, first), pwj) in enumerate(zip(passers, passer_world, strict=True)):
         cam2 = pose.inverse().apply(pwj)
         cam2 = cam2 + rng.standard_normal(cam2.shape) * fc.noise_sigma_m * fc.noise
         vis = in_view(cam2[:, J["SpineBase"]], rig)

@@ -65,7 +65,8 @@ from kinlog.types import Calibration, Reason, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CrossViewInfo", "RoundInputs", "calibration_clock", "cross_view_deviation", "cross_view_pass", "label_index"]
+__all__ = ["CrossViewInfo", "RoundInputs", "calibration_clock", "cross_view_deviation", "cross_view_pass",
+           "label_index"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
