@@ -364,7 +364,7 @@ def test_align_session_recovers_rig_clock_mirrors_and_swaps(seed: int) -> None:
 
 def test_cross_sensor_vote_overrules_a_weak_wrong_facing_score(monkeypatch: pytest.MonkeyPatch) -> None:
     """One sensor's absolute detector is wrong (weakly): the pairwise fits and the vote fix it."""
-    import kinlog.stages.align as align_mod
+    import kinlog.stages.align.session as align_mod
 
     real = align_mod.mirror_score
 
@@ -394,7 +394,7 @@ def test_compose_clocks_is_the_composition_of_the_two_maps() -> None:
 
 
 def test_a_clock_without_a_clear_peak_is_synchronised_through_another_sensor(monkeypatch: pytest.MonkeyPatch) -> None:
-    import kinlog.stages.align as align_mod
+    import kinlog.stages.align.session as align_mod
 
     real = align_mod.estimate_clock
     blocked = {("kinect3", "kinect1")}
@@ -422,7 +422,7 @@ def test_a_clock_without_a_clear_peak_is_synchronised_through_another_sensor(mon
 def test_a_fit_on_a_wrong_clock_is_flagged_suspect(monkeypatch: pytest.MonkeyPatch) -> None:
     import dataclasses
 
-    import kinlog.stages.align as align_mod
+    import kinlog.stages.align.session as align_mod
 
     real = align_mod.estimate_clock
 

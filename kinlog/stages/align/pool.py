@@ -32,7 +32,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinlog.errors import ParameterError, StageError
-from kinlog.stages.align import _usable
+from kinlog.stages.align.transforms import usable
 from kinlog.stages.align.params import RigidParams
 from kinlog.stages.align.rigid import RigidFit, fit_rigid
 from kinlog.types import RigidTransform, Skeletons
@@ -153,7 +153,7 @@ def session_pairs(aligned: dict[str, Skeletons], transforms: dict[str, RigidTran
             continue
         if s not in transforms:
             raise StageError(f"{s}: no calibration to undo")
-        ok = _usable(sk, rp) & _usable(ref, rp)
+        ok = usable(sk, rp) & usable(ref, rp)
         n_ok = int(ok.sum())
         if n_ok > rp.max_pairs:
             k = -(-n_ok // rp.max_pairs)

@@ -129,12 +129,6 @@ def _on_grid(t_s: np.ndarray, sig: np.ndarray, grid_s: np.ndarray, max_gap_s: fl
     return out
 
 
-def _standardise(x: np.ndarray, min_std: float) -> np.ndarray:
-    std = np.nanstd(x, axis=0)
-    keep = np.isfinite(std) & (std >= min_std)
-    return (x[:, keep] - np.nanmean(x[:, keep], axis=0)) / std[keep]
-
-
 _N_SUMS = 6  # n, sum x, sum y, sum x^2, sum y^2, sum xy
 _BATCH_CELLS = 300_000  # cells per FFT batch of blocks: the ~12 work arrays stay ~ 5 MB each
 
@@ -506,19 +500,47 @@ def coarse_lags(sensors: dict[str, Skeletons], reference: str, params: TimeSyncP
     the loss (per pair it is in) of its best alternative with the others kept. Returns
     sensor -> CoarseLag, or the StageError of a sensor whose offset the data cannot decide
     (no overlap, no clear peak in any pair); the reference is not in the result.
+
+    Steps: 1. every pair's trunk-trajectory curve (:func:`_pair_curves`); 2. each sensor's
+    candidate offsets (:func:`_candidates`); 3. the best combination (:func:`_joint_choice`);
+    4. per sensor its margin, the prior on small offsets and the checks (:func:`_decide`).
     """
     names = [s for s in sensors if s != reference]
+    curves = _pair_curves(sensors, [reference, *names], params, max_gap_s)
+    out, cand = _candidates(curves, reference, names, params)
+    live = [s for s in names if s in cand]
+    if not live:
+        return out
+    cand, off, chosen = _joint_choice(curves, cand, live, reference)
+    for s in live:
+        out[s] = _decide(s, sensors, reference, curves, cand[s], off, chosen, params)
+    return out
+
+
+def _pair_curves(sensors: dict[str, Skeletons], order: list[str], params: TimeSyncParams, max_gap_s: float,
+                 ) -> dict[tuple[str, str], _PairCurve]:
+    """Step 1 of :func:`coarse_lags`: the coarse curve of every pair (a, b), a before b in
+    ``order`` (the reference first), from each sensor's trunk grid (the first
+    ``global_span_s`` of a, the whole of b)."""
     grids: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
     for s, sk in sensors.items():
         grids[s, "all"] = _trunk_grid(sk, params, max_gap_s, None)
         # the first global_span_s only (the same when the recording is no longer)
         span = (sk.t_ns[-1] - sk.t_ns[0]) / 1e9 > params.global_span_s
         grids[s, "span"] = _trunk_grid(sk, params, max_gap_s, params.global_span_s) if span else grids[s, "all"]
-    order = [reference, *names]
     curves: dict[tuple[str, str], _PairCurve] = {}
     for i, a in enumerate(order):
         for b in order[i + 1:]:
             curves[(a, b)] = _PairCurve(sensors[a], sensors[b], params, max_gap_s, grids)
+    return curves
+
+
+def _candidates(curves: dict[tuple[str, str], _PairCurve], reference: str, names: list[str],
+                params: TimeSyncParams) -> tuple[dict[str, CoarseLag | StageError], dict[str, np.ndarray]]:
+    """Step 2 of :func:`coarse_lags`: each sensor's candidate offsets (host - reference, s):
+    the best peaks of its curve against the reference, the best one within the prior window,
+    and what the other sensors' best peaks imply. Returns (sensor -> StageError for those
+    with no candidate at all, sensor -> float64 candidates)."""
     out: dict[str, CoarseLag | StageError] = {}
     cand: dict[str, np.ndarray] = {}
     for s in names:
@@ -543,9 +565,26 @@ def coarse_lags(sensors: dict[str, Skeletons], reference: str, params: TimeSyncP
                 f"so the data cannot decide; {WHAT_TO_DO}")
             continue
         cand[s] = np.array(peaks)
-    live = [s for s in names if s in cand]
-    if not live:
-        return out
+    return out, cand
+
+
+def _total(curves: dict[tuple[str, str], _PairCurve], offs: dict[str, np.ndarray],
+           only: str | None = None) -> np.ndarray:
+    """Sum of the pairs' scores at the offsets ``offs`` (sensor -> float64 (n,) s, one column
+    per combination) implied for each pair (only the pairs with ``only`` when given)."""
+    t = np.zeros(next(iter(offs.values())).shape[0])
+    for (a, b), cv in curves.items():
+        if a in offs and b in offs and (only is None or only in (a, b)):
+            t += cv.at(offs[b] - offs[a])
+    return t
+
+
+def _joint_choice(curves: dict[tuple[str, str], _PairCurve], cand: dict[str, np.ndarray], live: list[str],
+                  reference: str) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, float]]:
+    """Step 3 of :func:`coarse_lags`: the combination of candidates (one per sensor in
+    ``live``) with the highest total score. Returns (the candidates, cut to at most
+    ``_JOINT_MAX_COMBOS`` combinations; sensor -> float64 (n_combos,) every combination's
+    offsets, the reference's 0; sensor -> the best combination's offset, s)."""
     sizes = [cand[s].size for s in live]
     if int(np.prod(sizes)) > _JOINT_MAX_COMBOS:
         keep = max(1, int(_JOINT_MAX_COMBOS ** (1.0 / len(live))))
@@ -554,67 +593,73 @@ def coarse_lags(sensors: dict[str, Skeletons], reference: str, params: TimeSyncP
     grid = np.stack(np.meshgrid(*[np.arange(n) for n in sizes], indexing="ij"), -1).reshape(-1, len(live))
     off = {reference: np.zeros(grid.shape[0])}
     off.update({s: cand[s][grid[:, i]] for i, s in enumerate(live)})
-
-    def total(offs: dict[str, np.ndarray], only: str | None = None) -> np.ndarray:
-        t = np.zeros(next(iter(offs.values())).shape[0])
-        for (a, b), cv in curves.items():
-            if a in offs and b in offs and (only is None or only in (a, b)):
-                t += cv.at(offs[b] - offs[a])
-        return t
-
-    tot = total(off)
+    tot = _total(curves, off)
     best = int(np.argmax(tot))
     chosen = {s: float(off[s][best]) for s in off}
-    for s in live:
-        alts = np.array([o for o in cand[s] if abs(o - chosen[s]) > params.fine_window_s])
-        n_pairs = len([1 for (a, b) in curves if s in (a, b) and a in off and b in off])
-        mine = total({k: np.array([v]) for k, v in chosen.items()}, s)[0]
-        prior = False
-        if alts.size:
-            trial = {k: np.full(alts.size, v) for k, v in chosen.items()}
-            trial[s] = alts
-            loss = (mine - total(trial, s)) / max(n_pairs, 1)
-            margin = float(loss.min())
-            near = [o for o, lo in zip(alts, loss) if lo < params.coarse_min_margin] + [chosen[s]]
-            prior_ok = [o for o in near if abs(o - params.search_center_s) <= params.prior_window_s]
-            if margin < params.coarse_min_margin and len(prior_ok) == 1:
-                # ambiguous, but one candidate is where roughly synchronised host clocks put
-                # it (and no other is): the prior on small offsets decides
-                prior = True
-                chosen[s] = prior_ok[0]
-                log.warning("%s: coarse clock candidates %s s tie (margin %.3f); took %+.3f s, the one within "
-                            "+-%.2f s of %.2f s (prior on roughly synchronised host clocks)", s,
-                            ", ".join(f"{o:+.2f}" for o in sorted(near)), float(loss.min()), chosen[s],
-                            params.prior_window_s, params.search_center_s)
-                margin = float(params.coarse_min_margin)
-        else:
-            margin = 1.0
-        direct = float(curves[(reference, s)].at(np.array([chosen[s]]))[0])
-        cnt = curves[(reference, s)]
-        k = int(np.clip(np.rint((chosen[s] - cnt.lag0_s) / cnt.dt), 0, cnt.count.size - 1))
-        if margin < params.coarse_min_margin or mine / max(n_pairs, 1) < params.coarse_min_score:
-            try:
-                _check_motion(sensors[reference], sensors[s], params)
-            except StageError as err:
-                out[s] = err  # standing still says more than "no clear peak"
-                continue
-            r = mine / max(n_pairs, 1)
-            start_s = abs(int(sensors[s].t_ns[0]) - int(sensors[reference].t_ns[0])) / 1e9
-            if r < params.coarse_min_score and params.prior_window_s > 0 and start_s <= _PRIOR_START_S:
-                # the trunk hardly moves (no timing in it at all), and the recordings began
-                # together: roughly synchronised host clocks, so the fine search on its own
-                # within the prior window (what the fixed +-0.5 s window did for every sensor)
-                log.warning("%s: the trunk carries no clock information (r = %.2f); the recordings began %.1f s "
-                            "apart, so its clock is searched within %+.2f +- %.2f s (prior on roughly synchronised "
-                            "host clocks)", s, r, start_s, params.search_center_s, params.prior_window_s)
-                out[s] = CoarseLag(lag_s=params.search_center_s, score=r, margin=float("nan"), overlap_s=0.0,
-                                   prior=True, half_s=params.prior_window_s)
-                continue
-            out[s] = _unclear(s, reference, r, chosen[s], margin, params)
-            continue
-        out[s] = CoarseLag(lag_s=chosen[s], score=direct, margin=margin, overlap_s=float(cnt.count[k] * cnt.dt),
-                           prior=prior)
-    return out
+    return cand, off, chosen
+
+
+def _margin(s: str, cand_s: np.ndarray, chosen: dict[str, float], curves: dict[tuple[str, str], _PairCurve],
+            n_pairs: int, mine: float, params: TimeSyncParams) -> tuple[float, bool]:
+    """Sensor ``s``'s margin: the loss per pair of its best alternative candidate with the
+    others kept. When that is below ``coarse_min_margin`` but exactly one of the tied
+    candidates lies within ``prior_window_s`` of ``search_center_s``, that one is taken
+    (``chosen[s]`` updated in place) with the margin ``coarse_min_margin``.
+    Returns (margin, decided by the prior)."""
+    alts = np.array([o for o in cand_s if abs(o - chosen[s]) > params.fine_window_s])
+    if not alts.size:
+        return 1.0, False
+    trial = {k: np.full(alts.size, v) for k, v in chosen.items()}
+    trial[s] = alts
+    loss = (mine - _total(curves, trial, s)) / max(n_pairs, 1)
+    margin = float(loss.min())
+    near = [o for o, lo in zip(alts, loss) if lo < params.coarse_min_margin] + [chosen[s]]
+    prior_ok = [o for o in near if abs(o - params.search_center_s) <= params.prior_window_s]
+    if margin < params.coarse_min_margin and len(prior_ok) == 1:
+        # ambiguous, but one candidate is where roughly synchronised host clocks put
+        # it (and no other is): the prior on small offsets decides
+        chosen[s] = prior_ok[0]
+        log.warning("%s: coarse clock candidates %s s tie (margin %.3f); took %+.3f s, the one within "
+                    "+-%.2f s of %.2f s (prior on roughly synchronised host clocks)", s,
+                    ", ".join(f"{o:+.2f}" for o in sorted(near)), float(loss.min()), chosen[s],
+                    params.prior_window_s, params.search_center_s)
+        return float(params.coarse_min_margin), True
+    return margin, False
+
+
+def _decide(s: str, sensors: dict[str, Skeletons], reference: str, curves: dict[tuple[str, str], _PairCurve],
+            cand_s: np.ndarray, off: dict[str, np.ndarray], chosen: dict[str, float],
+            params: TimeSyncParams) -> CoarseLag | StageError:
+    """Step 4 of :func:`coarse_lags` for sensor ``s``: its CoarseLag at the chosen offset
+    (:func:`_margin` may move it, in ``chosen``), or the StageError when the choice is not
+    clear (``coarse_min_margin``, ``coarse_min_score``) - a standing-still error when nothing
+    moves; the prior window alone when the trunk carries no timing and the recordings began
+    within ``_PRIOR_START_S`` of each other."""
+    n_pairs = len([1 for (a, b) in curves if s in (a, b) and a in off and b in off])
+    mine = _total(curves, {k: np.array([v]) for k, v in chosen.items()}, s)[0]
+    margin, prior = _margin(s, cand_s, chosen, curves, n_pairs, mine, params)
+    direct = float(curves[(reference, s)].at(np.array([chosen[s]]))[0])
+    cnt = curves[(reference, s)]
+    k = int(np.clip(np.rint((chosen[s] - cnt.lag0_s) / cnt.dt), 0, cnt.count.size - 1))
+    if not (margin < params.coarse_min_margin or mine / max(n_pairs, 1) < params.coarse_min_score):
+        return CoarseLag(lag_s=chosen[s], score=direct, margin=margin, overlap_s=float(cnt.count[k] * cnt.dt),
+                         prior=prior)
+    try:
+        _check_motion(sensors[reference], sensors[s], params)
+    except StageError as err:
+        return err  # standing still says more than "no clear peak"
+    r = mine / max(n_pairs, 1)
+    start_s = abs(int(sensors[s].t_ns[0]) - int(sensors[reference].t_ns[0])) / 1e9
+    if r < params.coarse_min_score and params.prior_window_s > 0 and start_s <= _PRIOR_START_S:
+        # the trunk hardly moves (no timing in it at all), and the recordings began
+        # together: roughly synchronised host clocks, so the fine search on its own
+        # within the prior window (what the fixed +-0.5 s window did for every sensor)
+        log.warning("%s: the trunk carries no clock information (r = %.2f); the recordings began %.1f s "
+                    "apart, so its clock is searched within %+.2f +- %.2f s (prior on roughly synchronised "
+                    "host clocks)", s, r, start_s, params.search_center_s, params.prior_window_s)
+        return CoarseLag(lag_s=params.search_center_s, score=r, margin=float("nan"), overlap_s=0.0,
+                         prior=True, half_s=params.prior_window_s)
+    return _unclear(s, reference, r, chosen[s], margin, params)
 
 
 def _unclear(s: str, reference: str, r: float, at_s: float, margin: float, params: TimeSyncParams) -> StageError:
@@ -641,11 +686,57 @@ def coarse_lag(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, *, max_gap
     return got
 
 
-def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_gap_s: float, center_s: float,
-                    half_s: float) -> ClockFit:
-    name = sk.sensor
-    js = sk.joint_set
-    sym, lat, lat_sw = signal_channels(js)
+@dataclass(frozen=True, eq=False)
+class _Layout:
+    """Step 1 of :func:`_estimate_clock`: the search grids and the FFT block layout.
+
+    Times are seconds from the reference's first timestamp (``origin``, int ns); the sensor's
+    are shifted by ``-center_s`` so that lag 0 is the coarse offset. One pass of FFT block sums
+    serves the global search, the fine peak and every drift window: blocks are one window hop
+    long (``block`` grid steps), a window is ``per_win`` whole blocks, and the lags (grid steps,
+    sensor index minus reference index) cover the search window ``m_lo .. m_hi`` plus the fine
+    half width ``wl`` on both sides: ``lag_lo .. lag_lo + n_full - 1``.
+
+    Attributes:
+        dt: grid step, s. origin: ns. center_s: the search centre (host - reference), s.
+        t_ref, t_sen: float64 (n_ref,), (n_sen,) sample times, s. g_ref, g_sen: the grids, s.
+        base: index offset such that g_sen[k + base] == g_ref[k] at zero lag.
+        m_lo, m_hi: the search window, grid steps. wl: the fine half width, grid steps.
+        span: the reference grid's length, s. w: window length, s. starts: float64 window
+            starts, s (from the reference grid's start).
+        n_glob: blocks of the global span (the first ``global_span_s``); nr_g, ns_g: reference
+            and sensor grid samples the global search needs.
+    """
+
+    dt: float
+    origin: int
+    center_s: float
+    t_ref: np.ndarray
+    t_sen: np.ndarray
+    g_ref: np.ndarray
+    g_sen: np.ndarray
+    base: int
+    m_lo: int
+    m_hi: int
+    wl: int
+    span: float
+    w: float
+    starts: np.ndarray
+    block: int
+    per_win: int
+    lag_lo: int
+    n_full: int
+    n_glob: int
+    nr_g: int
+    ns_g: int
+
+    def around(self, c_m: int) -> slice:
+        """The lag indices (into the block sums) within ``wl`` of search lag ``c_m``."""
+        return slice(c_m - self.wl - self.lag_lo, c_m + self.wl - self.lag_lo + 1)
+
+
+def _layout(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, center_s: float, half_s: float) -> _Layout:
+    """The :class:`_Layout` of a search of ``sk`` against ``ref`` within center_s +- half_s (s)."""
     dt = 1.0 / params.signal_rate_hz
     origin = int(ref.t_ns[0])
     t_ref = (ref.t_ns - origin) / 1e9
@@ -653,15 +744,10 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
     g_ref = np.arange(0.0, t_ref[-1] + dt / 2, dt)
     j0 = int(np.floor(t_sen[0] / dt))
     g_sen = np.arange(j0, int(np.ceil(t_sen[-1] / dt)) + 1) * dt
-    # index offset so that g_sen[k - j0] == g_ref[k] at zero lag
-    base = -j0
-
+    base = -j0  # g_sen[k - j0] == g_ref[k] at zero lag
     m_lo = int(np.floor(-half_s / dt))
     m_hi = int(np.ceil(half_s / dt))
     wl = int(round(params.window_search_s / dt))
-    # One pass of FFT block sums serves the global search, the fine peak and every drift
-    # window: blocks are one window hop long, a window is whole blocks, and the lags cover
-    # the search window plus the fine half width on both sides.
     span = g_ref[-1]
     w = min(params.window_s, span)
     hop = params.window_step_s
@@ -679,49 +765,105 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
     n_glob = max(1, int(np.ceil(min(span, params.global_span_s) / (block * dt))))
     nr_g = min(g_ref.size, n_glob * block)
     ns_g = min(g_sen.size, max(nr_g + lag_lo + base + n_full + block, 0))
+    return _Layout(dt=dt, origin=origin, center_s=center_s, t_ref=t_ref, t_sen=t_sen, g_ref=g_ref, g_sen=g_sen,
+                   base=base, m_lo=m_lo, m_hi=m_hi, wl=wl, span=span, w=w, starts=starts, block=block,
+                   per_win=per_win, lag_lo=lag_lo, n_full=n_full, n_glob=n_glob, nr_g=nr_g, ns_g=ns_g)
 
-    pos_ref = _Tracked(ref, params.tracked_only)
-    pos_sen = _Tracked(sk, params.tracked_only)
 
-    def grids(pairs_ref: list[tuple[int, int]] | None, pairs_sen: list[tuple[int, int]], nr: int, ns: int,
+class _Signals:
+    """The joint distances (m) of the reference and the sensor on the layout's grids."""
+
+    def __init__(self, ref: Skeletons, sk: Skeletons, params: TimeSyncParams, lay: _Layout,
+                 max_gap_s: float) -> None:
+        self.lay = lay
+        self.max_gap_s = max_gap_s
+        self.pos_ref = _Tracked(ref, params.tracked_only)
+        self.pos_sen = _Tracked(sk, params.tracked_only)
+
+    def grids(self, pairs_ref: list[tuple[int, int]] | None, pairs_sen: list[tuple[int, int]], nr: int, ns: int,
               ) -> tuple[np.ndarray, np.ndarray]:
-        r = np.zeros((0, 0)) if pairs_ref is None else _on_grid(t_ref, pos_ref.distances(pairs_ref), g_ref[:nr],
-                                                                max_gap_s)
-        s = _on_grid(t_sen, pos_sen.distances(pairs_sen), g_sen[:ns], max_gap_s)
+        """(reference distances float64 (nr, len(pairs_ref)), empty for None; sensor distances
+        float64 (ns, len(pairs_sen))) on the first nr / ns grid samples, NaN across gaps."""
+        lay = self.lay
+        r = np.zeros((0, 0)) if pairs_ref is None else _on_grid(lay.t_ref, self.pos_ref.distances(pairs_ref),
+                                                                lay.g_ref[:nr], self.max_gap_s)
+        s = _on_grid(lay.t_sen, self.pos_sen.distances(pairs_sen), lay.g_sen[:ns], self.max_gap_s)
         return r, s
 
-    r_sym, s_sym = grids(sym, sym, g_ref.size, g_sen.size)
+
+def _standard(x: np.ndarray) -> np.ndarray:
+    """Each column minus its mean over its finite samples, divided by its standard deviation."""
+    return (x - np.nanmean(x, axis=0)) / np.nanstd(x, axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class _Channels:
+    """Step 2 of :func:`_estimate_clock`: the standardised channels that move in both sensors.
+
+    Attributes:
+        lat, lat_sw: the lateral joint pairs, and with left/right exchanged.
+        n_sym: symmetric channels that move. klat_both: bool (len(lat),) the lateral channels
+            that move, under both labellings.
+        rs_sym, ss_sym: the moving symmetric channels over the whole reference / sensor grids.
+        hyps: lateral labelling swapped? -> (reference, sensor) channels of the global span,
+            the symmetric ones first.
+    """
+
+    lat: list[tuple[int, int]]
+    lat_sw: list[tuple[int, int]]
+    n_sym: int
+    klat_both: np.ndarray
+    rs_sym: np.ndarray
+    ss_sym: np.ndarray
+    hyps: dict[bool, tuple[np.ndarray, np.ndarray]]
+
+
+def _channels(sig: _Signals, js: JointSet, params: TimeSyncParams, name: str, ref_name: str) -> _Channels:
+    """The :class:`_Channels` on the layout's grids; raises StageError (no motion) when no
+    channel moves by ``min_signal_std_m`` in both sensors."""
+    lay = sig.lay
+    sym, lat, lat_sw = signal_channels(js)
+    r_sym, s_sym = sig.grids(sym, sym, lay.g_ref.size, lay.g_sen.size)
     # the lateral channels only pick the stride alias in the global search: the global span
     # is all they are needed on
-    r_lat, s_lat = grids(lat, lat, nr_g, ns_g)
-    _, s_lat_sw = grids(None, lat_sw, nr_g, ns_g)
+    r_lat, s_lat = sig.grids(lat, lat, lay.nr_g, lay.ns_g)
+    _, s_lat_sw = sig.grids(None, lat_sw, lay.nr_g, lay.ns_g)
     # channels that do not move (standing still, or a joint never tracked) carry no timing
     min_std = params.min_signal_std_m
     ksym = (np.nanstd(r_sym, axis=0) >= min_std) & (np.nanstd(s_sym, axis=0) >= min_std)
     klat = (np.nanstd(r_lat, axis=0) >= min_std) & (np.nanstd(s_lat, axis=0) >= min_std)
     if not (ksym.any() or klat.any()):
-        raise _no_motion_error(name, ref.sensor, min_std)
-
-    def standard(x: np.ndarray) -> np.ndarray:
-        return (x - np.nanmean(x, axis=0)) / np.nanstd(x, axis=0)
-
+        raise _no_motion_error(name, ref_name, min_std)
     # lateral channels with their partner swapped must keep the same keep-mask ordering
     klat_sw = klat.reshape(-1, 2)[:, ::-1].reshape(-1) if klat.size else klat
     klat_both = klat & klat_sw
-    rs_sym, ss_sym = standard(r_sym[:, ksym]), standard(s_sym[:, ksym])
-    r_glob = np.concatenate([rs_sym[:nr_g], standard(r_lat[:, klat_both])], axis=1)
+    rs_sym, ss_sym = _standard(r_sym[:, ksym]), _standard(s_sym[:, ksym])
+    r_glob = np.concatenate([rs_sym[:lay.nr_g], _standard(r_lat[:, klat_both])], axis=1)
     hyps = {
-        False: (r_glob, np.concatenate([ss_sym[:ns_g], standard(s_lat[:, klat_both])], axis=1)),
-        True: (r_glob, np.concatenate([ss_sym[:ns_g], standard(s_lat_sw[:, klat_both])], axis=1)),
+        False: (r_glob, np.concatenate([ss_sym[:lay.ns_g], _standard(s_lat[:, klat_both])], axis=1)),
+        True: (r_glob, np.concatenate([ss_sym[:lay.ns_g], _standard(s_lat_sw[:, klat_both])], axis=1)),
     }
+    return _Channels(lat=lat, lat_sw=lat_sw, n_sym=int(ksym.sum()), klat_both=klat_both, rs_sym=rs_sym,
+                     ss_sym=ss_sym, hyps=hyps)
+
+
+# (peak r, lateral labelling swapped, _peak's (index, fractional index, value, margin), pair counts per lag)
+_GlobalPeak = tuple[float, bool, tuple[int, float, float, float], np.ndarray]
+
+
+def _global_peak(ch: _Channels, lay: _Layout, params: TimeSyncParams) -> _GlobalPeak | None:
+    """Step 3 of :func:`_estimate_clock`: the best correlation peak over the global span, under
+    both lateral labellings. Returns (peak r, swapped, :func:`_peak` of the combined curve
+    (index, fractional index, value, margin; indices into the search window ``m_lo..m_hi``),
+    pair counts per lag) or None when neither has a peak clear of the window's edges."""
     # both hypotheses, all channels: the global span only
-    sums = {sw: _block_sums(rs, ss, lag_lo + base, n_full, block) for sw, (rs, ss) in hyps.items()}
-    main = slice(wl, wl + (m_hi - m_lo) + 1)
-    guard = int(round(params.edge_guard_s / dt))
-    best: tuple[float, bool, tuple[int, float, float, float], np.ndarray] | None = None
-    n_sym0 = int(ksym.sum())
-    for swapped in hyps:
-        curves, counts = _pearson(sums[swapped][:n_glob].sum(axis=0)[main])
+    sums = {sw: _block_sums(rs, ss, lay.lag_lo + lay.base, lay.n_full, lay.block) for sw, (rs, ss) in ch.hyps.items()}
+    main = slice(lay.wl, lay.wl + (lay.m_hi - lay.m_lo) + 1)
+    guard = int(round(params.edge_guard_s / lay.dt))
+    best: _GlobalPeak | None = None
+    n_sym0 = ch.n_sym
+    for swapped in ch.hyps:
+        curves, counts = _pearson(sums[swapped][:lay.n_glob].sum(axis=0)[main])
         curve, cnt, _w = _combine(curves, counts)
         if 0 < n_sym0 < curves.shape[1]:
             # the two groups count equally for picking the peak: the step-periodic symmetric
@@ -740,79 +882,109 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
             continue  # none, or so near the window's edge that its far flank is unseen
         if best is None or pk[2] > best[0]:
             best = (pk[2], swapped, pk, cnt)
+    return best
+
+
+def _check_peak(best: _GlobalPeak | None, lay: _Layout, params: TimeSyncParams, name: str, ref_name: str,
+                half_s: float) -> _GlobalPeak:
+    """The global peak of :func:`_global_peak`; StageError naming the sensor when it is missing,
+    has too little overlap (``min_overlap_s``) or is not clear (``min_peak_corr``,
+    ``min_peak_margin``)."""
     if best is None:
         msg = (f"{name}: no clock-offset correlation peak inside the search window "
-               f"{center_s:+.3f} +- {half_s} s against {ref.sensor}")
+               f"{lay.center_s:+.3f} +- {half_s} s against {ref_name}")
         raise StageError(msg)
-    val, swapped, (i, fi, _v, margin), cnt = best
-    overlap_s = cnt[i] * dt
+    val, _swapped, (i, _fi, _v, margin), cnt = best
+    overlap_s = cnt[i] * lay.dt
     if overlap_s < params.min_overlap_s:
-        msg = (f"{name}: only {overlap_s:.1f} s of motion overlap with the reference {ref.sensor} "
+        msg = (f"{name}: only {overlap_s:.1f} s of motion overlap with the reference {ref_name} "
                f"at the best clock offset, need >= {params.min_overlap_s} s")
         raise StageError(msg)
     if val < params.min_peak_corr or margin < params.min_peak_margin:
-        msg = (f"{name}: no clear clock-offset peak against {ref.sensor} (r = {val:.2f}, margin over the next "
+        msg = (f"{name}: no clear clock-offset peak against {ref_name} (r = {val:.2f}, margin over the next "
                f"gait alias {margin:.2f}; need r >= {params.min_peak_corr} and margin >= {params.min_peak_margin}) - "
                f"the gait correlation is ambiguous over this recording (too short or too little clean "
                f"walking); synchronise the clocks otherwise (align.timesync.enabled = false or a calibration)")
         raise StageError(msg)
-    lag_global = center_s + (m_lo + fi) * dt  # host - reference, s
-    n_sym = int(ksym.sum())
-    if n_sym:
-        # The fine offset uses the symmetric channels only. A constant per-joint bias b adds
-        # b . unit(v(t)) to a distance |v(t)|: for the small hip-ankle swings that is a
-        # quadrature term shifting the signal's phase by tens of ms; the large ankle-ankle
-        # swing hardly notices. The lateral channels have done their job: picking the stride.
-        rs, ss = rs_sym, ss_sym
+    return best
+
+
+def _fine_offset(sig: _Signals, ch: _Channels, lay: _Layout, swapped: bool, lag_global: float,
+                 ) -> tuple[np.ndarray, int, np.ndarray, float]:
+    """Step 4 of :func:`_estimate_clock`: the offset refined on the fine channels over the
+    global span around the global peak ``lag_global`` (host - reference, s).
+
+    The fine offset uses the symmetric channels only. A constant per-joint bias b adds
+    b . unit(v(t)) to a distance |v(t)|: for the small hip-ankle swings that is a quadrature
+    term shifting the signal's phase by tens of ms; the large ankle-ankle swing hardly
+    notices. The lateral channels have done their job: picking the stride. When no symmetric
+    channel moves, the lateral ones (chosen labelling) over the whole overlap.
+    Returns (the fine channels' block sums (n_blocks, n_full, c, 6) over the whole overlap,
+    the global peak's search lag in grid steps, channel weights (c,) from the global span,
+    the refined offset, s).
+    """
+    if ch.n_sym:
+        rs, ss = ch.rs_sym, ch.ss_sym
     else:
-        # no symmetric channel moves: the lateral ones (chosen labelling) over the whole overlap
-        r_lat, s_lat = grids(lat, lat_sw if swapped else lat, g_ref.size, g_sen.size)
-        rs, ss = standard(r_lat[:, klat_both]), standard(s_lat[:, klat_both])
+        r_lat, s_lat = sig.grids(ch.lat, ch.lat_sw if swapped else ch.lat, lay.g_ref.size, lay.g_sen.size)
+        rs, ss = _standard(r_lat[:, ch.klat_both]), _standard(s_lat[:, ch.klat_both])
     # the fine channels over the whole overlap, once (their sums serve every window)
-    bs = _block_sums(rs, ss, lag_lo + base, n_full, block)
+    bs = _block_sums(rs, ss, lay.lag_lo + lay.base, lay.n_full, lay.block)
     # channel weights from the whole (global) span at the coarse peak: in short windows a
     # noisy channel can look good by chance
-    centre_m = int(round((lag_global - center_s) / dt))
-
-    def around(c_m: int) -> slice:
-        return slice(c_m - wl - lag_lo, c_m + wl - lag_lo + 1)
-
-    curves, counts = _pearson(bs[:n_glob, around(centre_m)].sum(axis=0))
+    centre_m = int(round((lag_global - lay.center_s) / lay.dt))
+    curves, counts = _pearson(bs[:lay.n_glob, lay.around(centre_m)].sum(axis=0))
     curve, _cnt, chan_w = _combine(curves, counts)
     pk = _peak(curve)
     if pk is not None:
-        lag_global = center_s + (centre_m - wl + pk[1]) * dt
+        lag_global = lay.center_s + (centre_m - lay.wl + pk[1]) * lay.dt
+    return bs, centre_m, chan_w, lag_global
 
-    # windowed offsets around the global one (tracked beyond the global span), for drift
-    # and the standard error
+
+def _window_offsets(bs: np.ndarray, centre_m: int, chan_w: np.ndarray, lay: _Layout, params: TimeSyncParams,
+                    name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Step 5 of :func:`_estimate_clock`: the offset in each sliding window (``window_s`` long,
+    every ``window_step_s``) around the global one, tracked beyond the global span by
+    predicting each window's offset from the last accepted ones. bs, centre_m, chan_w: from
+    :func:`_fine_offset`. Returns (window centres in sensor host time, s from ``origin``;
+    their offsets host - reference, s), float64 (n_accepted,) each."""
     wt: list[float] = []
     wo: list[float] = []
+    dt, w = lay.dt, lay.w
     n_blocks = bs.shape[0]
-    for j in range(starts.size):
-        a = j * block * dt
+    for j in range(lay.starts.size):
+        a = j * lay.block * dt
         c_m = centre_m
         if a + w > params.global_span_s and len(wo) >= 3:
             # follow the drift: predict this window's offset from the last accepted ones
             tt, oo = np.array(wt[-20:]), np.array(wo[-20:])
             pred = np.polyval(np.polyfit(tt, oo, 1), a + w / 2 + oo[-1]) if tt.size >= 3 else oo[-1]
-            c_m = int(round((pred - center_s) / dt))
-        sl = around(c_m)
-        if sl.start < 0 or sl.stop > n_full or j >= n_blocks:
+            c_m = int(round((pred - lay.center_s) / dt))
+        sl = lay.around(c_m)
+        if sl.start < 0 or sl.stop > lay.n_full or j >= n_blocks:
             log.info("%s: drift window at %.0f s left the offset search range", name, a)
             continue
-        curves, counts = _pearson(bs[j:j + per_win, sl].sum(axis=0))
+        curves, counts = _pearson(bs[j:j + lay.per_win, sl].sum(axis=0))
         curve, cnt_w, _w = _combine(curves, counts, chan_w)
         pk = _peak(curve)
         if pk is None or pk[2] < params.min_peak_corr or cnt_w[pk[0]] * dt < 0.5 * w:
             continue
-        off = center_s + (c_m - wl + pk[1]) * dt
+        off = lay.center_s + (c_m - lay.wl + pk[1]) * dt
         t_mid_ref = a + w / 2
         wt.append(t_mid_ref + off)  # sensor host time of the window centre (rel. to origin)
         wo.append(off)
-    wt_a = np.array(wt)
-    wo_a = np.array(wo)
-    t0_rel = (int(sk.t_ns[0]) - origin) / 1e9
-    inflate = np.sqrt(max(1.0, w / params.window_step_s))  # windows overlap: errors correlated
+    return np.array(wt), np.array(wo)
+
+
+def _fit_offsets(wt_a: np.ndarray, wo_a: np.ndarray, lag_global: float, t0_rel: float, lay: _Layout,
+                 params: TimeSyncParams) -> tuple[float, float, float, float, np.ndarray, np.ndarray]:
+    """Step 6 of :func:`_estimate_clock`: offset at t0 and drift from the windowed offsets
+    (:func:`_window_offsets`; those that jumped to an alias rejected), with standard errors
+    inflated for the windows' overlap and floored by ``offset_std_floor_s``; the global offset
+    ``lag_global`` (s) when there are too few windows. t0_rel: the sensor's first timestamp,
+    s from ``origin``. Returns (offset s, its std s, drift s/s, its std, the windows kept:
+    centres s, offsets s)."""
+    inflate = np.sqrt(max(1.0, lay.w / params.window_step_s))  # windows overlap: errors correlated
     drift = 0.0
     drift_std = float("nan")
     offset_s = lag_global
@@ -821,9 +993,9 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
         # reject windows that jumped to an alias (robust: 3.5 MAD around the median)
         med = np.median(wo_a)
         mad = np.median(np.abs(wo_a - med)) * 1.4826 + 1e-6
-        ok = np.abs(wo_a - med) <= 3.5 * mad + 2 * dt
+        ok = np.abs(wo_a - med) <= 3.5 * mad + 2 * lay.dt
         wt_a, wo_a = wt_a[ok], wo_a[ok]
-    if params.fit_drift and wt_a.size >= 3 and span >= params.min_drift_span_s:
+    if params.fit_drift and wt_a.size >= 3 and lay.span >= params.min_drift_span_s:
         x = wt_a - t0_rel
         a_mat = np.stack([np.ones_like(x), x], axis=1)
         coef, *_ = np.linalg.lstsq(a_mat, wo_a, rcond=None)
@@ -840,6 +1012,33 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
     # the view-dependent distortion of the distance signals shifts every window alike, so
     # it does not average out over windows: a floor on the standard error
     offset_std = float(np.hypot(offset_std, params.offset_std_floor_s)) if np.isfinite(offset_std) else offset_std
+    return offset_s, offset_std, drift, drift_std, wt_a, wo_a
+
+
+def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_gap_s: float, center_s: float,
+                    half_s: float) -> ClockFit:
+    """The fine search of :func:`estimate_clock` within center_s +- half_s (host - reference, s):
+
+    1. the grids and the FFT block layout (:func:`_layout`);
+    2. the distance channels that move in both sensors, standardised (:func:`_channels`);
+    3. the global correlation peak under both lateral labellings, checked (:func:`_global_peak`);
+    4. the offset refined on the fine channels (:func:`_fine_offset`);
+    5. the offsets of sliding windows along the whole overlap (:func:`_window_offsets`);
+    6. offset and drift fitted to them (:func:`_fit_offsets`).
+
+    Raises StageError naming the sensor (no motion, no or no clear peak, too little overlap).
+    """
+    name = sk.sensor
+    lay = _layout(ref, sk, params, center_s, half_s)
+    sig = _Signals(ref, sk, params, lay, max_gap_s)
+    ch = _channels(sig, sk.joint_set, params, name, ref.sensor)
+    best = _check_peak(_global_peak(ch, lay, params), lay, params, name, ref.sensor, half_s)
+    val, swapped, (_i, fi, _v, margin), _cnt = best
+    lag_global = center_s + (lay.m_lo + fi) * lay.dt  # host - reference, s
+    bs, centre_m, chan_w, lag_global = _fine_offset(sig, ch, lay, swapped, lag_global)
+    wt_a, wo_a = _window_offsets(bs, centre_m, chan_w, lay, params, name)
+    t0_rel = (int(sk.t_ns[0]) - lay.origin) / 1e9
+    offset_s, offset_std, drift, drift_std, wt_a, wo_a = _fit_offsets(wt_a, wo_a, lag_global, t0_rel, lay, params)
     if abs(offset_s - lag_global) > 2 * params.window_search_s:
         log.warning("%s: windowed clock offsets disagree with the global peak (%.4f vs %.4f s)",
                     name, offset_s, lag_global)
@@ -847,6 +1046,6 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
         offset_ns=int(round(offset_s * 1e9)), drift=drift, t0_ns=int(sk.t_ns[0]),
         offset_std_ns=offset_std * 1e9, drift_std=drift_std, peak_corr=float(val), peak_margin=float(margin),
         lateral_swapped=bool(swapped), method="xcorr",
-        window_t_ns=(np.round(wt_a * 1e9).astype(np.int64) + origin),
+        window_t_ns=(np.round(wt_a * 1e9).astype(np.int64) + lay.origin),
         window_offset_ns=np.round(wo_a * 1e9).astype(np.int64),
     )
