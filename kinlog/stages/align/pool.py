@@ -32,9 +32,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinlog.errors import ParameterError, StageError
-from kinlog.stages.align.transforms import usable
 from kinlog.stages.align.params import RigidParams
 from kinlog.stages.align.rigid import RigidFit, fit_rigid
+from kinlog.stages.align.transforms import usable
 from kinlog.types import RigidTransform, Skeletons
 
 log = logging.getLogger(__name__)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from typing import Any
 
 import numpy as np
 
@@ -200,7 +201,7 @@ def _clocks(native: dict[str, Skeletons], sensors: list[str], params: AlignParam
 
 
 def _chain_clocks(native: dict[str, Skeletons], clocks: dict[str, ClockFit], failed: dict[str, StageError],
-                  params: AlignParams, coarse: dict[str, CoarseLag | StageError] | None = None) -> None:
+                  params: AlignParams, coarse: dict[str, Any] | None = None) -> None:
     """Synchronise the sensors in ``failed`` through already synchronised ones (in place).
 
     Repeats while it makes progress (a sensor synchronised this way can serve the next);
@@ -216,11 +217,11 @@ def _chain_clocks(native: dict[str, Skeletons], clocks: dict[str, ClockFit], fai
             for k in [k for k in clocks if k != params.reference and k not in tried[s]]:
                 tried[s].append(k)
                 cs, ck = (coarse or {}).get(s), (coarse or {}).get(k)
-                both = isinstance(cs, CoarseLag) and isinstance(ck, CoarseLag)
+                center_s, half_s = (cs.lag_s - ck.lag_s, max(cs.half_s, ck.half_s)) \
+                    if isinstance(cs, CoarseLag) and isinstance(ck, CoarseLag) else (None, None)
                 try:
                     via = estimate_clock(native[k], native[s], params.timesync, max_gap_s=params.resample.max_gap_s,
-                                         center_s=cs.lag_s - ck.lag_s if both else None,
-                                         half_s=max(cs.half_s, ck.half_s) if both else None)
+                                         center_s=center_s, half_s=half_s)
                 except StageError as err:
                     log.info("%s: clock against %s failed too (%s)", s, k, err)
                     continue
@@ -233,9 +234,9 @@ def _chain_clocks(native: dict[str, Skeletons], clocks: dict[str, ClockFit], fai
                 del failed[s]
                 progress = True
     if failed:
-        s, err = next(iter(failed.items()))
+        s, first = next(iter(failed.items()))
         others = ", ".join(tried[s]) or "none synchronised"
-        raise StageError(f"{err} (tried through the other sensors too: {others})") from err
+        raise StageError(f"{first} (tried through the other sensors too: {others})") from first
 
 
 def compose_clocks(a: ClockFit, b: ClockFit, host_t_ns: np.ndarray, via: str) -> ClockFit:
@@ -253,7 +254,8 @@ def compose_clocks(a: ClockFit, b: ClockFit, host_t_ns: np.ndarray, via: str) ->
     return ClockFit(int(round(t0 - f[0])), float(1.0 - slope), t0,
                     offset_std_ns=float(np.hypot(a.offset_std_ns, b.offset_std_ns)),
                     drift_std=float(np.hypot(a.drift_std, b.drift_std)),
-                    peak_corr=float(min(a.peak_corr, b.peak_corr)), peak_margin=float(min(a.peak_margin, b.peak_margin)),
+                    peak_corr=float(min(a.peak_corr, b.peak_corr)),
+                    peak_margin=float(min(a.peak_margin, b.peak_margin)),
                     lateral_swapped=a.lateral_swapped != b.lateral_swapped, method=f"{a.method}-via:{via}",
                     window_t_ns=a.window_t_ns, window_offset_ns=win)
 

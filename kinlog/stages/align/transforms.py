@@ -124,8 +124,8 @@ def fit_all(rs: dict[str, Skeletons], ref: str, sensors: list[str], rp: RigidPar
         if not progress:
             break
     if errors:
-        s, err = next(iter(errors.items()))
-        raise StageError(f"cannot estimate the transform of {s} to the reference {ref}: {err}") from err
+        s, first = next(iter(errors.items()))
+        raise StageError(f"cannot estimate the transform of {s} to the reference {ref}: {first}") from first
     return transforms, fits, methods
 
 
