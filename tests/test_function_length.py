@@ -18,14 +18,7 @@ PACKAGE = Path(kinlog.__file__).parent
 # Functions over the limit that other lanes of issue 13 are splitting in this wave
 # ("path::qualified name", path relative to the package): drop an entry once it is split.
 ALLOWED = {
-    "adapters/csv_long.py::read_csv_long",  # D2
-    "adapters/simulate/body.py::Walker.joints",  # D2
-    "adapters/simulate/sim.py::_measure",  # D2
-    "adapters/simulate/sim.py::simulate",  # D2
     "report/build.py::build_report",  # C
-    "stages/clean/crossview.py::cross_view_deviation",  # D2
-    "stages/clean/crossview.py::cross_view_pass",  # D2
-    "stages/frames.py::lab_frame",  # D2
 }
 
 
