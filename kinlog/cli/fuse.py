@@ -12,6 +12,19 @@ from rich.table import Table
 from kinlog.cli._params import stage_params
 
 
+def method_name(name: str) -> str:
+    """``--method``: a name the fusion registry knows (``kinlog.stages.fuse.registry``), checked
+    when the option is given, so loading the CLI imports no stage.
+
+    Raises:
+        ParameterError: not registered; the message lists the registered names.
+    """
+    from kinlog.stages.fuse.registry import get
+
+    get(name)
+    return name
+
+
 def _params(pipeline: Path | None, method: str | None, sensor: str | None) -> tuple[Any, str]:
     return stage_params(pipeline, "fuse", method=method, sensor=sensor)
 
@@ -19,8 +32,9 @@ def _params(pipeline: Path | None, method: str | None, sensor: str | None) -> tu
 def fuse(
     aligned: Path = typer.Argument(..., help="SESSION/aligned.mcap"),
     output: Path = typer.Option(..., "-o", "--output", help="SESSION/fused.mcap"),
-    method: str | None = typer.Option(None, "--method",
-                                      help="kinlog (default) | average | awf-paper | single | confidence | kalman"),
+    method: str | None = typer.Option(None, "--method", parser=method_name, metavar="METHOD",
+                                      help="a registered fusion method (default: kinlog; a wrong name "
+                                           "lists them)"),
     sensor: str | None = typer.Option(None, "--sensor", help="the sensor for --method single (default: reference)"),
     pipeline: Path | None = typer.Option(None, "--pipeline", help="pipeline TOML; its [fuse] table is used"),
     rrd: Path | None = typer.Option(None, "--rrd", help="also write this fused.rrd"),

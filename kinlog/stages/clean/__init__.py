@@ -1,6 +1,7 @@
 """The clean stage: the paper's outlier detection (Sec. III.B, Algorithm 1) per sensor and joint.
 
-Order of the steps for one sensor (each beyond-the-paper step switchable, see ``CleanParams``):
+Order of the steps for one sensor (each beyond-the-paper step switchable, see ``CleanParams``;
+steps 2-6 are the registered checks of :mod:`kinlog.stages.clean.checks`, run in its order):
 
 1. subject selection (``subject.py``);
 2. tracking state: NOT_TRACKED positions (and INFERRED ones, by mode) -> TRACKING_STATE;
@@ -27,7 +28,6 @@ Everything is numpy in, numpy out; no file or viewer I/O here.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from dataclasses import dataclass, field
 from typing import Any
@@ -35,25 +35,15 @@ from typing import Any
 import numpy as np
 
 from kinlog.joints import JointSet
+from kinlog.stages.clean.checks import Series, run_checks
 from kinlog.stages.clean.crossview import cross_view_pass
-from kinlog.stages.clean.extras import (
-    apply_leg_swap,
-    bone_rejects,
-    finite3,
-    lateral_rejects,
-    leg_swap_frames,
-    temporal_reference,
-    tracking_rejects,
-    twin_rejects,
-    velocity_spikes,
-)
+from kinlog.stages.clean.extras import finite3
 from kinlog.stages.clean.kmeans import KMeansResult, kmeans_batched, simplified_silhouette
 from kinlog.stages.clean.params import CleanParams, CrossViewParams, params_from_dict
-from kinlog.stages.clean.phase import phase_rejects
-from kinlog.stages.clean.region import lateral_axis, region_outside, structure_violations
+from kinlog.stages.clean.region import lateral_axis
 from kinlog.stages.clean.rules import cluster_rules, unusable_joints
-from kinlog.stages.clean.subject import Subject, select_subject, subject_arrays
-from kinlog.types import Correction, RawBodies, Reason, Skeletons
+from kinlog.stages.clean.subject import select_subject, subject_arrays
+from kinlog.types import RawBodies, Reason, Skeletons
 
 log = logging.getLogger(__name__)
 
@@ -105,30 +95,9 @@ class CleanResult:
     input_positions: np.ndarray | None = field(default=None, repr=False)
 
 
-@dataclass
-class _Prep:
-    """A sensor after the per-sample rules, waiting for the batched K-means."""
-
-    raw: RawBodies
-    subject: Subject
-    raw_pos: np.ndarray
-    pos: np.ndarray
-    state: np.ndarray
-    reason: np.ndarray
-    reported: np.ndarray
-    correction: np.ndarray
-    warnings: list[str]
-    leg_swap_frames: int = 0
-    phase_resid: np.ndarray | None = None
-    phase_info: dict[str, int] = field(default_factory=dict)
-
-
-def _reject(reason: np.ndarray, mask: np.ndarray, code: Reason) -> None:
-    """Set ``code`` where mask and the sample is still OK (first reason wins)."""
-    reason[mask & (reason == Reason.OK)] = code
-
-
-def _prepare(raw: RawBodies, params: CleanParams) -> _Prep:
+def _prepare(raw: RawBodies, params: CleanParams) -> Series:
+    """Steps 1-6 for one sensor: the subject, then every registered check in order
+    (:mod:`kinlog.stages.clean.checks`)."""
     js = raw.joint_set
     warn: list[str] = []
     subj = select_subject(raw, params.subject)
@@ -142,60 +111,19 @@ def _prepare(raw: RawBodies, params: CleanParams) -> _Prep:
     pos[~reported] = np.nan
     reason = np.where(reported, Reason.OK, Reason.MISSING).astype(np.uint8)
     correction = np.zeros(raw.n_frames, dtype=np.uint8)
-    n_swap = 0
-    t = raw.t_ns
-    if params.tracking.enabled:
-        tp = dataclasses.replace(params.tracking, inferred="ignore") if params.tracking.inferred == "evidence" \
-            else params.tracking
-        _reject(reason, tracking_rejects(state, reason == Reason.OK, tp), Reason.TRACKING_STATE)
     # the body's lateral axis, once per sensor (robust medians over the session; see region.py);
     # a leg swap relabels hips, which the axis' median is robust to, so it stays valid after
     lat = lateral_axis(pos, js) if raw.n_frames else np.full((0, 3), np.nan)
-    if params.leg_swap.enabled and raw.n_frames:
-        swapped, _score = leg_swap_frames(pos, reported, js, params.leg_swap, lat)
-        if swapped.any():
-            pos, state = apply_leg_swap(pos, state, swapped, js)
-            reason[swapped] = reason[swapped][:, js.leg_mirror]
-            reported[swapped] = reported[swapped][:, js.leg_mirror]
-            correction[swapped] |= np.uint8(Correction.LEG_SWAP)
-            n_swap = int(swapped.sum())
-    if params.region.enabled:
-        _reject(reason, region_outside(pos, js, params.region, subj.centre), Reason.REGION)
-    evidence = params.tracking.enabled and params.tracking.inferred == "evidence"
-    if params.velocity.enabled or evidence:
-        ok = reason == Reason.OK
-        resid, gap = temporal_reference(pos, ok, t, params.velocity.window)
-        if evidence:
-            ev = dataclasses.replace(params.tracking, not_tracked=False)
-            _reject(reason, tracking_rejects(state, ok, ev, resid), Reason.TRACKING_STATE)
-        if params.velocity.enabled:
-            _reject(reason, velocity_spikes(pos, ok, t, params.velocity, resid, gap), Reason.VELOCITY)
-    if params.region.enabled and params.region.structure:
-        ok_pos = np.where((reason == Reason.OK)[:, :, None], pos, np.nan)
-        _reject(reason, structure_violations(ok_pos, js, params.region.structure_margin_m, lat), Reason.STRUCTURE)
-        if params.region.lateral_tol_m > 0:
-            _reject(reason, lateral_rejects(pos, reason == Reason.OK, state, js, params.region.lateral_tol_m, lat),
-                    Reason.STRUCTURE)
-        if params.region.superposition_m > 0:
-            _reject(reason, twin_rejects(pos, reason == Reason.OK, state, js, params.region.superposition_m),
-                    Reason.STRUCTURE)
-    if params.bone.enabled:
-        rej, _med = bone_rejects(pos, reason == Reason.OK, js, params.bone)
-        _reject(reason, rej, Reason.BONE_LENGTH)
-    phase_resid = None
-    phase_info: dict[str, int] = {}
-    if params.phase.enabled and raw.n_frames:
-        rej, phase_resid = phase_rejects(pos, reason == Reason.OK, state, t, js, params.phase, phase_info)
-        _reject(reason, rej, Reason.PHASE)
-    return _Prep(raw, subj, raw_pos, pos, state, reason, reported, correction, warn, n_swap, phase_resid,
-                 phase_info)
+    series = Series(raw, subj, raw_pos, pos, state, reason, reported, correction, lat, warn)
+    run_checks(series, params)
+    return series
 
 
 # calls of the noisier checks that the phase residual may overturn (PhaseParams.confirm_m)
 CONFIRMED_REASONS = (Reason.SMALL_CLUSTER, Reason.SIGMA3, Reason.VELOCITY, Reason.BONE_LENGTH, Reason.STRUCTURE)
 
 
-def _confirm(p: _Prep, params: CleanParams) -> int:
+def _confirm(p: Series, params: CleanParams) -> int:
     """Reinstate calls in CONFIRMED_REASONS whose phase residual is below ``confirm_m``
     (in place); returns how many."""
     if p.phase_resid is None or not params.phase.confirm_m > 0:
@@ -207,7 +135,7 @@ def _confirm(p: _Prep, params: CleanParams) -> int:
     return int(back.sum())
 
 
-def _cluster_all(preps: list[_Prep], params: CleanParams) -> list[ClusterInfo | None]:
+def _cluster_all(preps: list[Series], params: CleanParams) -> list[ClusterInfo | None]:
     """Batched K-means + the paper's rules over every (sensor, joint) series (in place on reasons)."""
     kp = params.kmeans
     if not kp.enabled or not preps:
@@ -270,7 +198,7 @@ def _cluster_all(preps: list[_Prep], params: CleanParams) -> list[ClusterInfo | 
     return out
 
 
-def _finish(p: _Prep, clusters: ClusterInfo | None, params: CleanParams) -> CleanResult:
+def _finish(p: Series, clusters: ClusterInfo | None, params: CleanParams) -> CleanResult:
     js: JointSet = p.raw.joint_set
     n_confirmed = _confirm(p, params)
     reason = p.reason

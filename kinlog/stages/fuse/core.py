@@ -8,17 +8,16 @@ from typing import Any
 
 import numpy as np
 
-from kinlog.errors import EmptyInputError, ParameterError, StageError
+from kinlog.errors import EmptyInputError, StageError
 from kinlog.joints import JointSet
 from kinlog.stages.fuse import methods as m
+from kinlog.stages.fuse import registry
 from kinlog.stages.fuse.consensus import cross_view_check
-from kinlog.stages.fuse.params import METHOD_NAMES, CvSmootherParams, FuseParams
-from kinlog.stages.fuse.smoother import CvSetup, apply_cv, fused_variance
+from kinlog.stages.fuse.params import CvSmootherParams, FuseParams
+from kinlog.stages.fuse.smoother import CvSetup
 from kinlog.types import FusionWeights, Reason, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
-
-METHODS = METHOD_NAMES
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,38 +98,8 @@ def cv_setup(joint_set: JointSet | None, p: CvSmootherParams, n_joints: int) -> 
 
 
 def uses_consensus(p: FuseParams) -> bool:
-    return p.consensus.enabled and (p.method == "kinlog" or (p.consensus.all_methods and p.method != "single"))
-
-
-def single_sensor(st: Stacked, p: FuseParams) -> int:
-    name = p.sensor or st.frame
-    if name not in st.sensors:
-        msg = f"fuse parameter sensor={name!r} is not among the aligned sensors ({', '.join(st.sensors)})"
-        raise ParameterError(msg)
-    return st.sensors.index(name)
-
-
-def estimate(st: Stacked, valid: np.ndarray, p: FuseParams, *, centered: bool | None = None
-             ) -> tuple[np.ndarray, np.ndarray, int]:
-    """Variances (f, s, j) (NaN where the method has none) and raw weights, and the floored count."""
-    shape = valid.shape
-    nan = np.full(shape, np.nan)
-    if p.method == "single":
-        w = np.zeros(shape)
-        w[:, single_sensor(st, p)] = 1.0
-        return nan, w, 0
-    if p.method in ("average", "kalman"):
-        return nan, np.ones(shape), 0
-    if p.method == "confidence":
-        return nan, m.confidence_weights(st.state, p.confidence), 0
-    if p.method == "awf-paper":
-        var, nf = m.awf_paper_variances(st.x, valid, p.var_floor_m2)
-        with np.errstate(divide="ignore"):
-            w = np.where(np.isfinite(var), 1.0 / var, 1.0)  # NaN only for a lone sensor
-        return var, w, nf
-    var, nf = m.kinlog_variances(st.x, valid, p.kinlog, p.var_floor_m2, centered=centered)
-    eff, w = m.kinlog_raw_weights(var, st.state, p)
-    return eff, w, nf
+    """Whether the cross-view check runs before ``p.method`` (the method's own rule)."""
+    return registry.get(p.method).uses_consensus(p)
 
 
 def fused_state(state: np.ndarray, w: np.ndarray, ambiguous: np.ndarray) -> np.ndarray:
@@ -146,23 +115,15 @@ def fused_state(state: np.ndarray, w: np.ndarray, ambiguous: np.ndarray) -> np.n
 def fuse_stacked(st: Stacked, p: FuseParams, *, centered: bool | None = None) -> FuseResult:
     """:func:`fuse` on already stacked arrays (used by the leave-one-out and the benchmarks)."""
     f, s, j = st.valid.shape
-    if uses_consensus(p):
+    method = registry.get(p.method)
+    if method.uses_consensus(p):
         rejected, ambiguous = cross_view_check(st.x, st.valid, st.state, p.consensus)
     else:
         rejected, ambiguous = np.zeros((f, s, j), bool), np.zeros((f, j), bool)
     valid = st.valid & ~rejected
-    var, raw_w, n_floored = estimate(st, valid, p, centered=centered)
+    var, raw_w, n_floored = method.estimate(st, valid, p, centered)
     fused, w, n = m.combine(st.x, valid, raw_w)
-    c = p.kinlog.centered if centered is None else centered
-    if p.method == "kinlog" and p.kinlog.smoother == "savgol" and p.kinlog.smooth_frames > 1 and (
-            c or p.kinlog.smooth_causal):
-        fused = m.smooth_fused(fused, n > 0, p.kinlog.smooth_frames, p.kinlog.smooth_order, c)
-    if p.method == "kinlog" and p.kinlog.smoother == "cv":
-        cs = cv_setup(st.joint_set, p.kinlog.cv, j)
-        fused = apply_cv(fused, n > 0, fused_variance(w, var, cs.classes, cs.r), cs)
-    if p.method == "kalman":
-        fused = m.kalman_fuse(st.t_ns, st.x, valid, p.kalman)
-        var = np.where(valid, 3 * p.kalman.meas_var_m2, np.nan)
+    fused, var = method.finish(st, valid, fused, w, n, var, p, centered)
     ok = n > 0
     fused[~ok] = np.nan
     sk = Skeletons(

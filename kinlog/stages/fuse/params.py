@@ -14,7 +14,6 @@ from typing import Any
 from kinlog.errors import ParameterError
 
 R_SOURCES = ("estimate", "class")
-METHOD_NAMES = ("single", "average", "awf-paper", "confidence", "kalman", "kinlog")
 
 
 def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
@@ -321,9 +320,9 @@ class FuseParams:
     foxglove: bool = True
 
     def __post_init__(self) -> None:
-        if self.method not in METHOD_NAMES:
-            msg = f"fuse parameter method must be one of {', '.join(METHOD_NAMES)}; got {self.method!r}"
-            raise ParameterError(msg)
+        from kinlog.stages.fuse import registry  # the registered methods; ParameterError naming them
+
+        registry.get(self.method)
         _positive("var_floor_m2", self.var_floor_m2)
 
     @staticmethod

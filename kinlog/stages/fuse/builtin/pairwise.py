@@ -1,0 +1,52 @@
+"""``kinlog`` (the default): windowed pairwise-difference variances per sensor and joint, the
+cross-view check, weights 1 / variance, then the fixed-lag constant-velocity smoother with the
+bone-length projection (``kinlog.smoother = "cv"``) or the Savitzky-Golay fit (``"savgol"``).
+See docs/fuse.md; the streaming form is :mod:`kinlog.stages.fuse.builtin.pairwise_stream`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kinlog.joints import JointSet
+from kinlog.stages.fuse import methods as m
+from kinlog.stages.fuse.builtin.pairwise_stream import PairwiseStream
+from kinlog.stages.fuse.core import Stacked, cv_setup
+from kinlog.stages.fuse.params import FuseParams
+from kinlog.stages.fuse.registry import FrameFuser
+from kinlog.stages.fuse.smoother import apply_cv, fused_variance
+
+
+class Pairwise:
+    """The :class:`~kinlog.stages.fuse.registry.FusionMethod` registered as ``kinlog``."""
+
+    streaming = True
+
+    def uses_consensus(self, p: FuseParams) -> bool:
+        return p.consensus.enabled
+
+    def estimate(self, st: Stacked, valid: np.ndarray, p: FuseParams, centered: bool | None
+                 ) -> tuple[np.ndarray, np.ndarray, int]:
+        """Effective variances (inflated by the tracking state when ``state_weights``), 1 / them."""
+        var, nf = m.kinlog_variances(st.x, valid, p.kinlog, p.var_floor_m2, centered=centered)
+        eff, w = m.kinlog_raw_weights(var, st.state, p)
+        return eff, w, nf
+
+    def finish(self, st: Stacked, valid: np.ndarray, fused: np.ndarray, w: np.ndarray, n: np.ndarray,
+               var: np.ndarray, p: FuseParams, centered: bool | None) -> tuple[np.ndarray, np.ndarray]:
+        """The smoother of ``p.kinlog.smoother`` over the fused series (the Savitzky-Golay fit
+        only when centred or ``smooth_causal``)."""
+        k = p.kinlog
+        c = k.centered if centered is None else centered
+        if k.smoother == "savgol" and k.smooth_frames > 1 and (c or k.smooth_causal):
+            fused = m.smooth_fused(fused, n > 0, k.smooth_frames, k.smooth_order, c)
+        if k.smoother == "cv":
+            cs = cv_setup(st.joint_set, k.cv, valid.shape[-1])
+            fused = apply_cv(fused, n > 0, fused_variance(w, var, cs.classes, cs.r), cs)
+        return fused, var
+
+    def stream(self, p: FuseParams, sensors: tuple[str, ...], n_joints: int, reference: str,
+               joint_set: JointSet | None) -> FrameFuser:
+        return PairwiseStream(p, sensors, n_joints, joint_set, self.uses_consensus(p))
+
+    def leave_one_out(self, p: FuseParams, left_out: str, rest: tuple[str, ...], frame: str) -> FuseParams:
+        return p
