@@ -1,7 +1,7 @@
 """The fuzz targets: every importer and the MCAP readers of each stage's file.
 
-Add a reader by appending a ``Target`` to ``TARGETS`` (e.g. the TRC/C3D importers): a seed
-builder, the call under test and the check of an accepted result.
+Add a reader by appending a ``Target`` to ``TARGETS``: a seed builder, the call under test (the
+importers through their registry, ``kinlog.cli.import_formats``) and the check of an accepted result.
 """
 
 from __future__ import annotations
@@ -82,10 +82,10 @@ def ntu_seed(_folder: Path) -> bytes:
 
 
 def ntu_run(path: Path, folder: Path) -> Any:
+    from kinlog.cli.import_formats import get
     from kinlog.io import read_raw
-    from kinlog.tasks.importers import import_ntu
 
-    import_ntu([path], folder / "raw.mcap")
+    get("ntu").run([path], folder / "raw.mcap")
     return read_raw(folder / "raw.mcap")
 
 
@@ -105,10 +105,10 @@ def azure_seed(_folder: Path) -> bytes:
 
 
 def azure_run(path: Path, folder: Path) -> Any:
+    from kinlog.cli.import_formats import get
     from kinlog.io import read_raw
-    from kinlog.tasks.importers import import_azure_json
 
-    import_azure_json(path, folder / "raw.mcap")
+    get("azure-json").run([path], folder / "raw.mcap")
     return read_raw(folder / "raw.mcap")
 
 
@@ -126,10 +126,10 @@ def csv_seed(_folder: Path) -> bytes:
 
 
 def csv_run(path: Path, folder: Path) -> Any:
+    from kinlog.cli.import_formats import get
     from kinlog.io import read_raw
-    from kinlog.tasks.importers import import_csv
 
-    import_csv(path, folder / "raw.mcap")
+    get("csv").run([path], folder / "raw.mcap")
     return read_raw(folder / "raw.mcap")
 
 
@@ -230,11 +230,11 @@ def c3d_seed(_folder: Path) -> bytes:
 
 
 def mocap_run(path: Path, folder: Path) -> Any:
+    from kinlog.cli.import_formats import get
     from kinlog.io import read_reference
-    from kinlog.tasks.importers import import_reference
 
     out = folder / "reference.mcap"
-    import_reference(path, out)
+    get(path.suffix.lstrip(".")).run([path], out)  # the importer registry (trc, c3d)
     return read_reference(out)
 
 
