@@ -48,13 +48,26 @@ class Importer(Protocol):
         options: the further options, as ``run`` keywords.
     """
 
-    name: str
-    help: str
-    files_help: str
-    many: bool
-    output_help: str
-    options: tuple[ImportOption, ...]
-    kind: Literal["raw", "reference"]
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def help(self) -> str: ...
+
+    @property
+    def files_help(self) -> str: ...
+
+    @property
+    def many(self) -> bool: ...
+
+    @property
+    def output_help(self) -> str: ...
+
+    @property
+    def options(self) -> tuple[ImportOption, ...]: ...
+
+    @property
+    def kind(self) -> Literal["raw", "reference"]: ...
 
     def run(self, files: Sequence[Path], output: Path, **options: Any) -> dict[str, Any]:
         """Import ``files`` into ``output``; returns the summary (``{"import": ...}`` for raw,

@@ -198,11 +198,10 @@ def register(name: str, check: Check, *, before: str | None = None, after: str |
         raise ParameterError(f"clean check {name!r}: give before or after, not both")
     items = list(_CHECKS.items())
     at = len(items)
-    if before is not None or after is not None:
-        anchor = before if before is not None else after
-        keys = [k for k, _ in items]
-        get(anchor)  # type: ignore[arg-type]
-        at = keys.index(anchor) + (0 if before is not None else 1)
+    anchor = before if before is not None else after
+    if anchor is not None:
+        get(anchor)
+        at = [k for k, _ in items].index(anchor) + (0 if before is not None else 1)
     items.insert(at, (name, check))
     _CHECKS.clear()
     _CHECKS.update(items)

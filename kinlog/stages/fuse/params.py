@@ -320,9 +320,9 @@ class FuseParams:
     foxglove: bool = True
 
     def __post_init__(self) -> None:
-        from kinlog.stages.fuse import registry  # the registered methods; ParameterError naming them
+        from kinlog.stages.fuse import registry  # here: the registry loads the methods
 
-        registry.get(self.method)
+        registry.get(self.method)  # ParameterError naming the registered methods
         _positive("var_floor_m2", self.var_floor_m2)
 
     @staticmethod

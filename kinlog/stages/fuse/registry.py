@@ -70,7 +70,10 @@ class FusionMethod(Protocol):
     in m^2 (3-D: summed over axes), NaN where the method has none; fused (f, j, 3) metres.
     """
 
-    streaming: bool
+    @property
+    def streaming(self) -> bool:
+        """Whether :meth:`stream` gives a per-frame form (False: batch only)."""
+        ...
 
     def uses_consensus(self, p: FuseParams) -> bool:
         """Run the cross-view check before this method (``p.consensus``)."""
@@ -105,14 +108,13 @@ class FusionMethod(Protocol):
 
 
 _METHODS: dict[str, FusionMethod] = {}
-_builtins_loaded = False
+_LOADED: set[str] = set()  # "builtin" once the built-ins are in
 
 
 def _load_builtins() -> None:
-    global _builtins_loaded
-    if _builtins_loaded:
+    if _LOADED:
         return
-    _builtins_loaded = True
+    _LOADED.add("builtin")
     from kinlog.stages.fuse.builtin import BUILTIN
 
     builtin = dict(BUILTIN)

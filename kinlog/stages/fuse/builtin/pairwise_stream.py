@@ -20,6 +20,7 @@ from kinlog.stages.fuse import smoother as sm
 from kinlog.stages.fuse.consensus import cross_view_check
 from kinlog.stages.fuse.core import cv_setup
 from kinlog.stages.fuse.params import FuseParams
+from kinlog.stages.fuse.smoother import CvSetup
 from kinlog.stages.fuse.streaming import FusedFrame
 from kinlog.types import TrackingState
 
@@ -61,7 +62,7 @@ class PairwiseStream:
         sw = max(params.kinlog.smooth_frames, 1)
         self._smooth_pos: deque[np.ndarray] = deque(maxlen=sw)
         self._smooth_valid: deque[np.ndarray] = deque(maxlen=sw)
-        self._cv = None
+        self._cv: CvSetup | None = None  # the fixed-lag smoother's setup (smoother = "cv")
         self._init_frame(s, j, consensus)
         if params.kinlog.smoother == "cv":
             js = joint_set or next((v for v in JOINT_SETS.values() if len(v.joints) == j), None)
@@ -89,8 +90,8 @@ class PairwiseStream:
     def _init_cv(self, js: JointSet | None, j: int) -> None:
         """The fixed-lag smoother's window buffers, kernels and bone-length sums."""
         cv = self.params.kinlog.cv
-        self._cv = cv_setup(js, cv, j)
-        self.lag = self._cv.half
+        self._cv = self._cs = cs = cv_setup(js, cv, j)
+        self.lag = cs.half
         n = 2 * self.lag + 1
         # the window as arrays, oldest first: positions zero where invalid, validity code
         self._buf_xz = np.zeros((n, j, 3))
@@ -103,15 +104,15 @@ class PairwiseStream:
         # per-joint r from the running mean of the fused variance (CvSetup.lam_of)
         self._rsum = np.zeros(j)
         self._rcnt = np.zeros(j)
-        self._lam = self._cv.lam.copy()
-        self._kernels = self._cv.kernels.copy()
-        if self._cv.adaptive:  # the quantized prior until the first block end
-            self._lam = self._cv.lam_of(self._rsum, self._rcnt)
+        self._lam = cs.lam.copy()
+        self._kernels = cs.kernels.copy()
+        if cs.adaptive:  # the quantized prior until the first block end
+            self._lam = cs.lam_of(self._rsum, self._rcnt)
             self._kernels = np.stack([sm.full_kernel(n, float(v)) for v in self._lam])
-        nb = self._cv.bones.shape[0]
+        nb = cs.bones.shape[0]
         self._nb = nb
-        self._bpa = self._cv.bones[:, 0].copy()
-        self._bch = self._cv.bones[:, 1].copy()
+        self._bpa = cs.bones[:, 0].copy()
+        self._bch = cs.bones[:, 1].copy()
         self._bsum = np.zeros((2, nb))
         self._bring: deque[np.ndarray] = deque([self._bsum], maxlen=cv.bone_window_frames + 1)
 
@@ -218,7 +219,7 @@ class PairwiseStream:
     def _fused_variance(self, w: np.ndarray, eff: np.ndarray, var: np.ndarray) -> np.ndarray:
         """``sm.fused_variance`` on one frame: sum_i W_i^2 sigma_i^2 / 3 (j,), the class's r
         where unknown or not positive."""
-        cv = self._cv
+        cv = self._cs
         if self._var_finite and not self.params.kinlog.state_weights:
             # the batch form's expression (same operations, same order: the same bits, which
             # the per-joint r of the smoother accumulates)
@@ -289,7 +290,7 @@ class PairwiseStream:
                 fr: FusedFrame | None) -> FusedFrame | None:
         """Append a frame to the smoother's window and return the smoothed centre frame (the
         centre's own FusedFrame, its positions replaced in place by the smoothed ones)."""
-        cs = self._cv
+        cs = self._cs
         h = cs.half
         self._buf_pos.append(fused)
         self._buf_ok.append(ok)
@@ -318,7 +319,7 @@ class PairwiseStream:
     def _adapt_lam(self, index: int, ok_c: np.ndarray) -> None:
         """``sm.adaptive_lam`` one frame at a time: the running mean of the centre's fused
         variance, and new kernels at each block end where the quantized lam changed."""
-        cs = self._cv
+        cs = self._cs
         h = cs.half
         self._rsum = self._rsum + np.where(ok_c, self._buf_var[h], 0.0)
         self._rcnt = self._rcnt + ok_c
@@ -331,7 +332,7 @@ class PairwiseStream:
     def _project_bones(self, pos: np.ndarray, ok_c: np.ndarray) -> np.ndarray:
         """The bone-length projection of the smoothed centre frame, with the causal window of
         bone-length means updated by this frame."""
-        cs = self._cv
+        cs = self._cs
         d = pos[self._bch] - pos[self._bpa]
         ln = np.sqrt(np.einsum("bk,bk->b", d, d))
         bok = ok_c[self._bpa] & ok_c[self._bch]
