@@ -6,6 +6,7 @@ nested tables: ``[fuse.consensus]``, ``[fuse.kinlog]``, ``[fuse.kalman]``, ``[fu
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -17,9 +18,15 @@ SMOOTHERS = ("cv", "savgol", "none")
 
 
 def method_names() -> tuple[str, ...]:
-    """The fusion methods ``FuseParams.method`` accepts (asked at validation time, so a method
-    registry can answer)."""
-    return METHOD_NAMES
+    """The fusion methods ``FuseParams.method`` accepts, asked at validation time.
+
+    They are the names in :mod:`kinlog.stages.fuse.registry` once that module is loaded (a
+    method can only have been registered through it); before, the built-ins ``METHOD_NAMES``
+    (the same names: ``tests/stages/fuse/test_registry.py`` checks it), so reading a pipeline
+    file imports no stage.
+    """
+    registry = sys.modules.get("kinlog.stages.fuse.registry")
+    return tuple(registry.names()) if registry is not None else METHOD_NAMES
 
 
 _POS = Interval(float, 0, None, closed="neither", finite=True)

@@ -105,8 +105,13 @@ def test_preset_then_overrides_keep_the_presets_other_values() -> None:
 
 
 def test_fuse_method_names_come_from_a_callable(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
     import kinlog.params.fuse as fuse_params
 
+    # before the method registry is loaded the light list answers (the registry's own test
+    # registers a method and loads a pipeline naming it)
+    monkeypatch.delitem(sys.modules, "kinlog.stages.fuse.registry", raising=False)
     with pytest.raises(InvalidParameter, match="fuse.method"):
         FuseParams(method="mine")
     monkeypatch.setattr(fuse_params, "METHOD_NAMES", (*fuse_params.METHOD_NAMES, "mine"))
