@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from conftest import make_truth_and_raws
+from tests.report.conftest import make_truth_and_raws
 
 from kinlog.metrics import truth as tm
 from kinlog.report.build import (

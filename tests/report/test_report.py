@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import write_session
+from tests.report.conftest import write_session
 
 from kinlog.errors import InputError
 from kinlog.report import build_report, write_report
@@ -203,7 +203,7 @@ def test_nan_never_in_json(report):
     walk(report)
 
 
-NTU = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ntu"
+NTU = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "ntu"
 
 
 def test_report_on_real_ntu_session_without_truth(tmp_path):

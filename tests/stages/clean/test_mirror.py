@@ -11,7 +11,7 @@ from kinlog.joints import KINECT_V2 as JS
 from kinlog.stages.clean.params import PhaseParams
 from kinlog.stages.clean.phase import fit_reflection, fit_reflection_trimmed, phase_rejects
 from kinlog.types import TrackingState
-from tests.stages.clean_toy import walker
+from tests.stages.clean.clean_toy import walker
 
 RATE = 30.0
 N = 600  # 20 s, one stride per second (clean_toy.walker): 20 strides

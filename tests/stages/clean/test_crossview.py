@@ -19,7 +19,7 @@ from kinlog.stages.clean import (
 )
 from kinlog.stages.clean.crossview import label_index
 from kinlog.types import Calibration, Reason, RigidTransform, Skeletons, TrackingState
-from tests.stages.clean_toy import walker
+from tests.stages.clean.clean_toy import walker
 
 RATE = 30.0
 N = 300

@@ -10,7 +10,7 @@ import numpy as np
 
 from kinlog.stages.align import AlignParams, align_session
 from kinlog.stages.align.timesync import _corr_curves, estimate_clock
-from tests.stages.test_align import RIG, rel_truth, rot_err_deg, session, true_offset_ns
+from tests.stages.align.test_align import RIG, rel_truth, rot_err_deg, session, true_offset_ns
 
 # the truth here is relative to kinect3: these stage runs pin the reference ("auto" is
 # tested in test_align_reference.py; on these all-TRACKED sessions it picks the sensor with most frames)

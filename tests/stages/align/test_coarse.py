@@ -16,7 +16,7 @@ from kinlog.stages.align import AlignParams, align_session, params_from_dict
 from kinlog.stages.align.calibfile import parse_calibration
 from kinlog.stages.align.timesync import _trajectory_curve, coarse_lag, coarse_lags, estimate_clock
 from kinlog.types import Skeletons
-from tests.stages.test_align import RIG, rel_truth, rot_err_deg, session, true_offset_ns
+from tests.stages.align.test_align import RIG, rel_truth, rot_err_deg, session, true_offset_ns
 
 SHIFT_S = {"kinect1": 137.25, "kinect2": -41.6, "kinect3": 0.0, "kinect4": 305.9, "kinect5": -388.05}
 

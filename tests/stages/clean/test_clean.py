@@ -12,7 +12,7 @@ from kinlog.joints import KINECT_V2
 from kinlog.stages.clean import CleanParams, clean_sensor, clean_session
 from kinlog.stages.clean.params import params_from_dict
 from kinlog.types import Correction, RawBodies, Reason, TrackingState
-from tests.stages.clean_toy import as_raw, walker
+from tests.stages.clean.clean_toy import as_raw, walker
 
 JS = KINECT_V2
 

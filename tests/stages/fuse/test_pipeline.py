@@ -13,7 +13,7 @@ import pytest
 from kinlog.errors import StageError
 from kinlog.stages.fuse import FuseParams, fuse, fuse_leave_one_out
 
-NTU = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ntu"
+NTU = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "ntu"
 
 
 def _simulated(seed: int, duration: float):  # noqa: ANN202

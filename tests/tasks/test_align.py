@@ -18,7 +18,7 @@ from kinlog.stages.align import AlignParams
 from kinlog.tasks.align import run_align
 from kinlog.types import Correction
 from tests.conftest import command_app, rerun_cli
-from tests.stages.test_align import rel_truth, rot_err_deg, session
+from tests.stages.align.test_align import rel_truth, rot_err_deg, session
 
 
 def _write_clean(path: Path, seed: int = 0, duration: float = 14.0) -> dict:

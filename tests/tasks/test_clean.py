@@ -17,7 +17,7 @@ from kinlog.stages.clean import CleanParams
 from kinlog.tasks.clean import run_clean
 from kinlog.types import Reason
 from tests.conftest import command_app, rerun_cli
-from tests.stages.clean_toy import as_raw, walker
+from tests.stages.clean.clean_toy import as_raw, walker
 
 
 def _write_raw(path: Path, seed: int = 0, n: int = 150) -> dict[str, np.ndarray]:

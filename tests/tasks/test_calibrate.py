@@ -16,7 +16,7 @@ from kinlog.stages.align.calibfile import load_calibration_file
 from kinlog.tasks.align import run_align
 from kinlog.types import Calibration
 from tests.pipeline.cli import run_main
-from tests.stages.pool_toy import BUMP, REF, TRUE, toy_session
+from tests.stages.align.pool_toy import BUMP, REF, TRUE, toy_session
 
 _kinlog = run_main
 
@@ -82,7 +82,7 @@ def test_calibrate_bad_input_is_one_error_line_and_keeps_the_old_file(tmp_path, 
 
 
 def _write_clean(path: Path) -> None:
-    from tests.stages.test_align import session
+    from tests.stages.align.test_align import session
 
     sk, _truth = session(0, duration=14.0)
     with McapOut(path, Provenance("clean", "sess-align", params={})) as out:

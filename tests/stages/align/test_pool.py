@@ -10,7 +10,7 @@ from kinlog.errors import ParameterError, StageError
 from kinlog.stages.align import RigidParams
 from kinlog.stages.align.pool import PoolParams, pool_rig, session_pairs
 from kinlog.stages.align.rigid import fit_rigid
-from tests.stages.pool_toy import BUMP, REF, TRUE, toy_session
+from tests.stages.align.pool_toy import BUMP, REF, TRUE, toy_session
 
 RP = RigidParams()
 

@@ -9,7 +9,7 @@ from kinlog.joints import KINECT_V2 as JS
 from kinlog.stages.clean import CleanResult, CrossViewParams, cross_view_pass
 from kinlog.stages.clean.two_others import Rule, bone_error, decide, session_bone_lengths, window_share
 from kinlog.types import TrackingState
-from tests.stages.test_clean_crossview import _displace, _flags, _toy
+from tests.stages.clean.test_crossview import _displace, _flags, _toy
 
 K = JS.index("KneeLeft")
 

@@ -7,7 +7,7 @@ import pytest
 
 from kinlog.stages.clean.kmeans import kmeanspp_init, lloyd, simplified_silhouette
 from kinlog.stages.clean.rules import cluster_rules
-from tests.stages.clean_toy import walker
+from tests.stages.clean.clean_toy import walker
 
 sklearn_cluster = pytest.importorskip("sklearn.cluster")
 

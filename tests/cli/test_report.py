@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import typer
-from conftest import write_session
+from tests.report.conftest import write_session
 from typer.testing import CliRunner
 
 import kinlog.cli.report as cli
