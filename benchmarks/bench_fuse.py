@@ -20,7 +20,7 @@ from kinlog.stages.fuse import METHODS, FuseParams, StreamingFuser, fuse
 from kinlog.stages.fuse import methods as m
 from kinlog.stages.fuse.core import fuse_stacked, stack
 from kinlog.stages.fuse.params import KinlogParams
-from kinlog.stages.fuse.synthetic import default_mix, rmse, synth_session
+from kinlog.testing.aligned import default_mix, rmse, synth_session
 
 
 def _best(fn, n: int, clock=time.perf_counter) -> float:  # noqa: ANN001
@@ -212,7 +212,7 @@ def bench_decomposition(sessions: list) -> None:
 
 
 def bench_synthetic(seeds: list[int]) -> None:
-    print("== accuracy on the synthetic mix (kinlog.stages.fuse.synthetic.default_mix), 900 frames")
+    print("== accuracy on the synthetic mix (kinlog.testing.aligned.default_mix), 900 frames")
     rows: dict[str, list[float]] = {k: [] for k in METHODS}
     for seed in seeds:
         ss = synth_session(default_mix(5), n_frames=900, seed=seed)

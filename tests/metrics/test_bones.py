@@ -9,7 +9,7 @@ from kinlog.metrics.bones import (
     nanstd,
     table1_bones,
 )
-from kinlog.metrics.synthetic import FOOT_M, SHANK_M, THIGH_M, Walker
+from kinlog.testing.walker import FOOT_M, SHANK_M, THIGH_M, Walker
 
 
 def _walker_cam(seed: int = 0) -> np.ndarray:

@@ -14,7 +14,7 @@ from kinlog.metrics.gait import (
     resample_uniform,
     step_width,
 )
-from kinlog.metrics.synthetic import Walker
+from kinlog.testing.walker import Walker
 
 JS = KINECT_V2
 

@@ -19,7 +19,7 @@ from kinlog.metrics.gait_events import (
     summarise,
     symmetry_index,
 )
-from kinlog.metrics.synthetic import Walker
+from kinlog.testing.walker import Walker
 
 JS = KINECT_V2
 

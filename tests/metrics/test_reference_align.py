@@ -19,7 +19,7 @@ from kinlog.metrics.reference import (
     reference_gait,
     reference_skeletons,
 )
-from kinlog.metrics.synthetic import Walker
+from kinlog.testing.walker import Walker
 from kinlog.stages.align.params import TimeSyncParams
 from kinlog.types import RigidTransform, Skeletons
 

@@ -3,7 +3,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from kinlog.joints import KINECT_V2
-from kinlog.metrics.synthetic import Walker
+from kinlog.testing.walker import Walker
 from kinlog.metrics.truth import (
     clock_offset_error_s,
     coverage,

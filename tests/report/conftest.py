@@ -1,5 +1,5 @@
 """A small synthetic session on disk (raw with truth -> clean -> aligned -> fused), built from
-the analytic walker of kinlog.metrics.synthetic and the stage functions in memory."""
+the analytic walker of kinlog.testing.walker and the stage functions in memory."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 
 from kinlog.io import McapOut, Provenance, input_record
 from kinlog.joints import KINECT_V2
-from kinlog.metrics.synthetic import Walker
+from kinlog.testing.walker import Walker
 from kinlog.types import (
     Fault,
     RawBodies,

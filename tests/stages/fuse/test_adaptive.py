@@ -16,7 +16,7 @@ from kinlog.stages.fuse import methods as m
 from kinlog.stages.fuse import smoother as sm
 from kinlog.stages.fuse.core import cv_setup, stack
 from kinlog.stages.fuse.params import CvSmootherParams, KinlogParams
-from kinlog.stages.fuse.synthetic import default_mix, synth_session
+from kinlog.testing.aligned import default_mix, synth_session
 
 # -- shrinkage toward equal weights ---------------------------------------------------------------
 

@@ -22,7 +22,7 @@ from kinlog.stages.fuse import methods as m
 from kinlog.stages.fuse.consensus import cross_view_check, masked_median
 from kinlog.stages.fuse.core import stack
 from kinlog.stages.fuse.params import ConsensusParams, KinlogParams
-from kinlog.stages.fuse.synthetic import SynthSensor, default_mix, rmse, synth_session
+from kinlog.testing.aligned import SynthSensor, default_mix, rmse, synth_session
 from kinlog.types import Skeletons, TrackingState
 
 T, I = TrackingState.TRACKED, TrackingState.INFERRED

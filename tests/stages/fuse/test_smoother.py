@@ -15,7 +15,7 @@ from kinlog.stages.fuse import FuseParams, StreamingFuser, fuse, params_from_dic
 from kinlog.stages.fuse import smoother as sm
 from kinlog.stages.fuse.core import stack
 from kinlog.stages.fuse.params import CvSmootherParams, KinlogParams
-from kinlog.stages.fuse.synthetic import default_mix, synth_session
+from kinlog.testing.aligned import default_mix, synth_session
 
 F = np.array([[1.0, 1.0], [0.0, 1.0]])
 QB = np.array([[1.0 / 3.0, 0.5], [0.5, 1.0]])
