@@ -97,7 +97,7 @@ def test_trc_is_uniform_and_keeps_long_gaps(tmp_path, session):
 
 
 def test_trc_opens_in_opensim(tmp_path, session):
-    osim = pytest.importorskip("opensim", reason="the interop test extra (pip install -e '.[interop]')")
+    import opensim as osim  # the interop extra, which make installs
     fused, sk, a, b = session
     out = tmp_path / "walk.trc"
     export(fused, out, "trc")
@@ -136,7 +136,6 @@ def _pose2sim_read_trc(path):
 
 
 def test_trc_read_the_pose2sim_way(tmp_path, session):
-    pytest.importorskip("pandas", reason="the interop test extra")
     fused, sk, a, b = session
     export(fused, tmp_path / "walk.trc", "trc")
     grid, want, _ = _expected(sk, a, b)
@@ -149,7 +148,7 @@ def test_trc_read_the_pose2sim_way(tmp_path, session):
 
 
 def test_c3d_in_ezc3d_and_c3d(tmp_path, session):
-    ezc3d = pytest.importorskip("ezc3d", reason="the interop test extra")
+    import ezc3d  # the interop extra, which make installs
     import c3d
 
     fused, sk, a, b = session
@@ -178,7 +177,7 @@ def test_c3d_in_ezc3d_and_c3d(tmp_path, session):
 
 
 def test_csv_wide_and_long_in_plain_pandas(tmp_path, session):
-    pd = pytest.importorskip("pandas", reason="the interop test extra")
+    import pandas as pd  # the interop extra, which make installs
     fused, sk, a, b = session
     grid, want, valid = _expected(sk, a, b)
     s = export(fused, tmp_path / "w.csv", "csv")
@@ -225,7 +224,7 @@ def test_lab_frame_export(tmp_path, rng):
     np.testing.assert_allclose(T[:3, :3] @ cam.rotation, np.eye(3), atol=1e-6)
     assert np.nanmin(trc.positions[:, KINECT_V2.index("FootLeft"), 1]) == pytest.approx(0.0, abs=1e-6)
     s = export(fused, tmp_path / "lab.c3d", "c3d", frame="lab")
-    ezc3d = pytest.importorskip("ezc3d", reason="the interop test extra")
+    import ezc3d  # the interop extra, which make installs
     kg = ezc3d.c3d(str(tmp_path / "lab.c3d"))["parameters"]["KINLOG"]
     assert kg["FRAME"]["value"] == ["lab"]
     np.testing.assert_allclose(np.array(kg["TRANSFORM"]["value"]).reshape(4, 4), T, atol=1e-6)

@@ -44,7 +44,7 @@ def fused(tmp_path, rng):
 
 
 def test_knee_flexion_columns(tmp_path, fused):
-    pd = pytest.importorskip("pandas", reason="the interop test extra")
+    import pandas as pd  # the interop extra, which make installs
     p, world = fused
     export(p, tmp_path / "w.csv", "csv")
     export(p, tmp_path / "lab.csv", "csv", frame="lab")

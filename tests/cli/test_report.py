@@ -103,7 +103,6 @@ def test_demo_missing_recording_is_a_clear_error(monkeypatch, tmp_path):
 
 
 def test_demo_runs_the_default_pipeline(app, tmp_path, monkeypatch):
-    pytest.importorskip("kinlog.tasks.fuse")
     src = write_session(tmp_path / "src", seed=7, stages=())
     monkeypatch.setattr(demo, "demo_recording", lambda: src / "raw.mcap")
     out = tmp_path / "demo-out"

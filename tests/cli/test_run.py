@@ -22,7 +22,6 @@ _kinlog = run_main
 
 
 def test_run_then_rerun_says_skipped(tmp_path, monkeypatch, capsys, fake_tasks) -> None:
-    pytest.importorskip("kinlog.stages.fuse.params")
     s = make_session(tmp_path / "s", seed=1)
     code, out, _ = _kinlog(monkeypatch, capsys, "run", str(REPO / "pipelines" / "paper.toml"), str(s))
     assert code == 0 and "4 ran, 0 skipped" in out
@@ -34,7 +33,6 @@ def test_run_then_rerun_says_skipped(tmp_path, monkeypatch, capsys, fake_tasks) 
 
 
 def test_bad_pipeline_is_one_error_line(tmp_path, monkeypatch, capsys, fake_tasks) -> None:
-    pytest.importorskip("kinlog.stages.fuse.params")
     s = make_session(tmp_path / "s", seed=1)
     bad = tmp_path / "bad.toml"
     bad.write_text('[pipeline]\nname = "x"\n[clean.kmeans]\nkay = 3\n')
@@ -44,7 +42,6 @@ def test_bad_pipeline_is_one_error_line(tmp_path, monkeypatch, capsys, fake_task
 
 
 def test_batch_reports_failures_and_exits_1(tmp_path, monkeypatch, capsys, fake_tasks) -> None:
-    pytest.importorskip("kinlog.stages.fuse.params")
     for i in range(3):
         make_session(tmp_path / f"s{i}", seed=i)
     (tmp_path / "s1" / "FAIL").touch()
@@ -57,7 +54,6 @@ def test_batch_reports_failures_and_exits_1(tmp_path, monkeypatch, capsys, fake_
 
 
 def test_shipped_pipelines_by_name_and_reference_override(tmp_path, monkeypatch, capsys, fake_tasks) -> None:
-    pytest.importorskip("kinlog.stages.fuse.params")
     from kinlog.io import Recording
 
     s = make_session(tmp_path / "s", seed=1)

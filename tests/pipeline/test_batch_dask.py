@@ -5,14 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import dask.distributed as distributed  # the cluster extra, which make installs
 import pytest
 
 from kinlog.errors import KinlogError
 from kinlog.pipeline.batch import run_batch
 from kinlog.pipeline.config import Pipeline
 from tests.pipeline.fakes import TASKS, FakeParams, make_session
-
-distributed = pytest.importorskip("dask.distributed", reason="dask[distributed] (kinlog[cluster]) not installed")
 
 pytestmark = pytest.mark.slow
 

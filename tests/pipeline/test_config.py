@@ -89,14 +89,12 @@ def test_params_json_is_canonical() -> None:
     ("[fuse.consensus]\nmax_dev_m = -0.1\n", "fuse.consensus.max_dev_m"),
 ])
 def test_real_stage_params_errors_name_the_key(tmp_path: Path, body: str, key: str) -> None:
-    pytest.importorskip("kinlog.stages.fuse.params")
     with pytest.raises(ParameterError) as exc:
         load_pipeline(_toml(tmp_path, body, "real.toml"))
     assert key in str(exc.value) and "real.toml" in str(exc.value), str(exc.value)
 
 
 def test_shipped_pipelines_load() -> None:
-    pytest.importorskip("kinlog.stages.fuse.params")
     from kinlog.stages.align.params import AlignParams
     from kinlog.stages.clean.params import CleanParams
     from kinlog.stages.fuse.params import FuseParams

@@ -10,11 +10,8 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("kinlog.tasks.fuse", reason="the fuse task has not landed")
-pytest.importorskip("kinlog.adapters.simulate", reason="the simulator has not landed")
-
-from kinlog.pipeline import load_pipeline, run_batch, run_session  # noqa: E402
-from tests.pipeline.sessions import simulated_session  # noqa: E402
+from kinlog.pipeline import load_pipeline, run_batch, run_session
+from tests.pipeline.sessions import simulated_session
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
@@ -74,7 +71,7 @@ def test_incremental_rerun_with_the_real_stages(raw_archive: Path, tmp_path: Pat
 
 
 def test_batch_local_processes_and_dask_cluster_agree(raw_archive: Path, tmp_path: Path) -> None:
-    distributed = pytest.importorskip("dask.distributed", reason="dask[distributed] (kinlog[cluster]) not installed")
+    import dask.distributed as distributed  # the cluster extra, which make installs
     pl = _pipeline()
     a = _copy(raw_archive, tmp_path / "local")
     b = _copy(raw_archive, tmp_path / "dask")

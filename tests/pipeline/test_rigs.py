@@ -13,13 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("kinlog.tasks.fuse", reason="the fuse task has not landed")
-
-from kinlog.adapters.simulate import RigConfig, SimConfig  # noqa: E402
-from kinlog.io import Recording, read_calibrations, read_fused, read_skeletons  # noqa: E402
-from kinlog.tasks.simulate import run_simulate  # noqa: E402
-from kinlog.types import TrackingState  # noqa: E402
-from tests.pipeline.cli import run_main  # noqa: E402
+from kinlog.adapters.simulate import RigConfig, SimConfig
+from kinlog.io import Recording, read_calibrations, read_fused, read_skeletons
+from kinlog.tasks.simulate import run_simulate
+from kinlog.types import TrackingState
+from tests.pipeline.cli import run_main
 
 NAMES = ("front_left", "cam_b", "rear", "Sensor_4", "x5", "lab_pc6", "k7", "side_r")
 # (sensors, seconds, joint set): short sessions. Two sensors face each other across the subject

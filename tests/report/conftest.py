@@ -75,9 +75,10 @@ def make_truth_and_raws(seed: int = 0, duration_s: float = 8.0, n_sensors: int =
 
 def write_session(folder: Path, seed: int = 0, *, truth: bool = True, stages: tuple[str, ...] = ("clean", "align", "fuse"),
                   n_sensors: int = 3) -> Path:
-    clean_mod = pytest.importorskip("kinlog.stages.clean")
-    align_mod = pytest.importorskip("kinlog.stages.align")
-    fuse_mod = pytest.importorskip("kinlog.stages.fuse")
+    import kinlog.stages.align as align_mod
+    import kinlog.stages.clean as clean_mod
+    import kinlog.stages.fuse as fuse_mod
+
     folder.mkdir(parents=True, exist_ok=True)
     _, tr, raws, infos = make_truth_and_raws(seed, n_sensors=n_sensors)
     raw_p = folder / "raw.mcap"

@@ -178,7 +178,6 @@ def test_raw_only_and_empty_folder(tmp_path):
 
 
 def test_single_sensor_has_no_loo(tmp_path):
-    pytest.importorskip("kinlog.stages.align")
     d = write_session(tmp_path / "one", seed=4, stages=("clean",), n_sensors=1)
     rep = build_report(d).data
     assert rep["methods"]["RO+AF"]["loo_rmse_m"] is None
@@ -203,7 +202,7 @@ def test_nan_never_in_json(report):
     walk(report)
 
 
-NTU = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "ntu"
+NTU = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ntu"
 
 
 def test_report_on_real_ntu_session_without_truth(tmp_path):

@@ -3,15 +3,13 @@ demo's fused.mcap / aligned.mcap decoded with mcap + mcap-protobuf-support alone
 
 from __future__ import annotations
 
+import foxglove_schemas_protobuf  # noqa: F401  (the foxglove extra, which make installs)
 import numpy as np
-import pytest
 from scipy.spatial.transform import Rotation
 
+import kinlog.viz.foxglove as fx
 from kinlog.types import Calibration, RigidTransform
 from kinlog.viz.level import IDENTITY
-
-fx = pytest.importorskip("kinlog.viz.foxglove")
-pytest.importorskip("foxglove_schemas_protobuf")
 
 
 def test_scene_spheres_bones_and_axes():

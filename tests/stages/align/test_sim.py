@@ -13,12 +13,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-sim_mod = pytest.importorskip("kinlog.adapters.simulate")
-clean_mod = pytest.importorskip("kinlog.stages.clean")
-
-from kinlog.stages.align import AlignParams, align_session  # noqa: E402
-from kinlog.stages.align.calibfile import dump_calibration, parse_calibration  # noqa: E402
-from kinlog.types import Correction, Fault  # noqa: E402
+import kinlog.adapters.simulate as sim_mod
+import kinlog.stages.clean as clean_mod
+from kinlog.stages.align import AlignParams, align_session
+from kinlog.stages.align.calibfile import dump_calibration, parse_calibration
+from kinlog.types import Correction, Fault
 
 REF = "kinect3"
 

@@ -260,8 +260,10 @@ def test_bad_calibrations_and_parameters() -> None:
 
 @pytest.fixture
 def sim_mod():
-    """The simulator (the simulated-session tests skip without it; the toy tests above do not)."""
-    return pytest.importorskip("kinlog.adapters.simulate")
+    """The simulator."""
+    import kinlog.adapters.simulate
+
+    return kinlog.adapters.simulate
 
 
 def _headline(sim: object, results: dict) -> tuple[float, float]:

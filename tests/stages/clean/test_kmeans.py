@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import sklearn.cluster as sklearn_cluster
 
 from kinlog.stages.clean.kmeans import kmeanspp_init, lloyd, simplified_silhouette
 from kinlog.stages.clean.rules import cluster_rules
 from tests.stages.clean.clean_toy import walker
-
-sklearn_cluster = pytest.importorskip("sklearn.cluster")
 
 
 def _series(seed: int) -> tuple[np.ndarray, np.ndarray]:

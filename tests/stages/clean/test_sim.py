@@ -11,11 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-sim_mod = pytest.importorskip("kinlog.adapters.simulate")
-
-from kinlog.joints import KINECT_V2 as JS  # noqa: E402
-from kinlog.stages.clean import CleanParams, clean_session  # noqa: E402
-from kinlog.types import Correction, Reason  # noqa: E402
+import kinlog.adapters.simulate as sim_mod
+from kinlog.joints import KINECT_V2 as JS
+from kinlog.stages.clean import CleanParams, clean_session
+from kinlog.types import Correction, Reason
 
 
 def score(sim: object, results: dict, *, count_unusable: bool = False) -> tuple[float, float]:

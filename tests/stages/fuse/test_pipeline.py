@@ -33,7 +33,6 @@ def _simulated(seed: int, duration: float):  # noqa: ANN202
 
 @pytest.fixture(scope="module")
 def sim_sessions() -> list:
-    pytest.importorskip("kinlog.adapters.simulate")
     out = []
     for seed in range(5):
         try:
