@@ -109,6 +109,16 @@ def topic_kind(topic: str) -> tuple[str, str]:
     return "", ""
 
 
+def _joint_set(name: str, source: str) -> JointSet:
+    """``joint_set(name)``; the SchemaError for an unknown name (a corrupt first message) names ``source``."""
+    try:
+        return joint_set(name)
+    except SchemaError as err:
+        if not source:
+            raise
+        raise SchemaError(f"{source}: {err}") from None
+
+
 # --- transforms ---------------------------------------------------------------
 
 
@@ -166,7 +176,7 @@ def decode_raw(sensor: str, datas: Sequence[bytes], source: str = "") -> RawBodi
     n = len(datas)
     if n:
         first = pb.BodyFrame.FromString(datas[0])
-        js = joint_set(first.joint_set)
+        js = _joint_set(first.joint_set, source)
         nj = len(js)
         head = _raw_layout(first.sensor, js.name, nj, 0).size
         per = _raw_layout(first.sensor, js.name, nj, 1).size - head
@@ -274,7 +284,7 @@ def decode_skeletons(sensor: str, datas: Sequence[bytes], source: str = "") -> S
     n = len(datas)
     if n:
         first = pb.CleanBody.FromString(datas[0])
-        js = joint_set(first.joint_set)
+        js = _joint_set(first.joint_set, source)
         nj = len(js)
         rec = _skel_layout(first.sensor, first.frame_id, js.name, nj).decode(datas)
         if rec is not None:
@@ -368,7 +378,7 @@ def decode_fused(datas: Sequence[bytes], source: str = "") -> tuple[Skeletons, s
     """(fused series, method, n_sensors uint8 (n_frames, n_joints))."""
     n = len(datas)
     first = pb.FusedBody.FromString(datas[0]) if n else pb.FusedBody(joint_set="kinect_v2")
-    js = joint_set(first.joint_set)
+    js = _joint_set(first.joint_set, source)
     nj = len(js)
     rec = _fused_layout(first.frame_id, js.name, first.method, nj).decode(datas)
     if rec is not None:
@@ -527,7 +537,7 @@ def encode_reference(ref: Reference) -> dict[str, list[tuple[int, object]]]:
 def decode_reference(body: Sequence[bytes], info: pb.ReferenceInfo, source: str = "") -> Reference:
     """A Reference from the serialized ``/reference/body`` messages and the decoded info."""
     n = len(body)
-    js = joint_set(info.joint_set)
+    js = _joint_set(info.joint_set, source)
     nj = len(js)
     first = pb.ReferenceBody.FromString(body[0]) if n else pb.ReferenceBody(frame_id=info.frame_id)
     rec = _reference_layout(first.frame_id, js.name, nj).decode(body)
