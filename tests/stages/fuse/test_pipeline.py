@@ -65,12 +65,24 @@ def test_default_against_truth_on_simulated_sessions(sim_sessions: list) -> None
     assert np.mean(r_paper) > 1.0  # the paper's estimator is worse than the plain average here
 
 
-def test_leave_one_out_shapes_on_simulated_session(sim_sessions: list) -> None:
+def test_leave_one_out_values_on_simulated_session(sim_sessions: list) -> None:
+    """With the plain average, the leave-one-out prediction for sensor s is, joint-frame by
+    joint-frame, the mean of the other sensors' valid positions (computed here by hand), and
+    missing where none of them has the joint."""
     aligned, _ = sim_sessions[0]
-    loo = fuse_leave_one_out(aligned, FuseParams())
-    ref = next(iter(aligned.values()))
+    loo = fuse_leave_one_out(aligned, FuseParams(method="average"))
+    assert set(loo) == set(aligned)
     for s, sk in loo.items():
-        assert sk.positions.shape == ref.positions.shape and np.array_equal(sk.t_ns, ref.t_ns)
+        others = [o for o in aligned if o != s]
+        x = np.stack([aligned[o].positions for o in others])  # (k, frames, joints, 3)
+        ok = np.stack([aligned[o].valid & np.isfinite(aligned[o].positions).all(axis=-1) for o in others])
+        count = ok.sum(axis=0)
+        want = np.where(ok[..., None], x, 0.0).sum(axis=0) / np.maximum(count, 1)[..., None]
+        assert (count > 0).mean() > 0.5  # the session has joints to compare
+        np.testing.assert_array_equal(sk.t_ns, aligned[s].t_ns)
+        np.testing.assert_array_equal(sk.valid, count > 0)
+        np.testing.assert_allclose(sk.positions[count > 0], want[count > 0], rtol=0, atol=1e-12)
+        assert np.isnan(sk.positions[count == 0]).all()
 
 
 @pytest.mark.skipif(not NTU.is_dir(), reason=f"NTU sample not present at {NTU}")
