@@ -148,8 +148,8 @@ def test_trc_read_the_pose2sim_way(tmp_path, session):
 
 
 def test_c3d_in_ezc3d_and_c3d(tmp_path, session):
-    import ezc3d  # the interop extra, which make installs
     import c3d
+    import ezc3d  # the interop extra, which make installs
 
     fused, sk, a, b = session
     out = tmp_path / "walk.c3d"

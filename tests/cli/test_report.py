@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 import typer
-from tests.report.conftest import write_session
 from typer.testing import CliRunner
 
 import kinlog.cli.report as cli
@@ -14,6 +13,7 @@ from kinlog.errors import InputError, OutputError
 from kinlog.report import demo
 from kinlog.viz.blueprint import has_display, session_rrds, view_command
 from tests.conftest import command_app
+from tests.report.conftest import write_session
 
 
 @pytest.fixture(scope="module")

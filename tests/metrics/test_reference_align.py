@@ -19,8 +19,8 @@ from kinlog.metrics.reference import (
     reference_gait,
     reference_skeletons,
 )
-from kinlog.testing.walker import Walker
 from kinlog.stages.align.params import TimeSyncParams
+from kinlog.testing.walker import Walker
 from kinlog.types import RigidTransform, Skeletons
 
 JS = KINECT_V2

@@ -3,7 +3,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from kinlog.joints import KINECT_V2
-from kinlog.testing.walker import Walker
 from kinlog.metrics.truth import (
     clock_offset_error_s,
     coverage,
@@ -15,6 +14,7 @@ from kinlog.metrics.truth import (
     true_relative_transform,
     truth_in_frame,
 )
+from kinlog.testing.walker import Walker
 from kinlog.types import Calibration, Fault, Reason, RigidTransform, Skeletons, Truth
 
 

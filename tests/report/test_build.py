@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-from tests.report.conftest import make_truth_and_raws
 
 from kinlog.metrics import truth as tm
 from kinlog.report.build import (
@@ -11,6 +10,7 @@ from kinlog.report.build import (
     outlier_shares,
 )
 from kinlog.types import Correction, Fault, Reason, Skeletons
+from tests.report.conftest import make_truth_and_raws
 
 
 def _truth_series(sensor="kinect1"):

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.report.conftest import write_session
 
 from kinlog.errors import InputError
 from kinlog.report import build_report, write_report
 from kinlog.report.markdown import render_markdown, table1
+from tests.report.conftest import write_session
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "report.md"
 METHODS = ("AWF", "RO+AF", "RO+AWF", "kinlog")

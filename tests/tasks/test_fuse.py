@@ -12,8 +12,8 @@ import pytest
 from kinlog.errors import ParameterError
 from kinlog.io import McapOut, Provenance, Recording, read_fused, read_weights
 from kinlog.stages.fuse import FuseParams, fuse
-from kinlog.testing.aligned import default_mix, synth_session
 from kinlog.tasks.fuse import run_fuse
+from kinlog.testing.aligned import default_mix, synth_session
 
 
 @pytest.fixture
