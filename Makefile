@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(BIN)/kinlog demo
 
 test: $(STAMP)
-	RERUN_ANALYTICS=false $(BIN)/python -m pytest
+	RERUN_ANALYTICS=false $(BIN)/python -m pytest --strict-markers
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
@@ -36,3 +36,8 @@ fuzz: $(STAMP)
 .PHONY: screenshots
 screenshots: $(STAMP)
 	$(BIN)/python scripts/screenshots.py --out docs/screenshots
+
+# the unit tests only (no slow or integration marks; under a minute): `make test` runs everything
+.PHONY: test-fast
+test-fast: $(STAMP)
+	RERUN_ANALYTICS=false $(BIN)/python -m pytest --strict-markers -m "not slow and not integration"

@@ -173,6 +173,7 @@ def test_roundtrip_import_export_csv(tmp_path, rng):
             assert (float(r["x"]), float(r["y"]), float(r["z"])) == xyz  # exact: repr round-trips
 
 
+@pytest.mark.slow
 def test_cli_import_azure_json(tmp_path, rng):
     import subprocess
     import sys

@@ -131,6 +131,7 @@ def test_recover_complete_file_and_refusals(tmp_path, rng):
         salvage(tmp_path / "x.mcap")
 
 
+@pytest.mark.slow
 def test_sigkill_loses_at_most_the_last_second(tmp_path, rng):
     """A capture killed mid-run: everything but the last second is recovered.
 

@@ -259,6 +259,7 @@ def test_no_fused_channel(tmp_path, rng):
         export(p, tmp_path / "x.trc", "trc")
 
 
+@pytest.mark.slow
 def test_cli_export_prints_the_transform(tmp_path, session):
     fused, _, _, _ = session
     out = tmp_path / "walk.trc"

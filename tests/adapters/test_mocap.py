@@ -229,6 +229,7 @@ def test_default_map_is_valid():
     assert ("LHJC", "RHJC") in mm.joints["SpineBase"] and ("LKJC",) in mm.joints["KneeLeft"]
 
 
+@pytest.mark.slow
 def test_cli_import(tmp_path, session):
     d, _ = session
     export(d / "fused.mcap", tmp_path / "w.c3d", "c3d")

@@ -260,6 +260,7 @@ def test_roundtrip_import_export_csv(tmp_path, rng):
     assert _check_csv_equals_source(tmp_path / "raw.csv", srcs) == 2 * 5 * 25
 
 
+@pytest.mark.slow
 def test_cli_import_skip_bad_frames(tmp_path, rng):
     p = tmp_path / "S001C001P001R001A001.skeleton"
     lines = write_ntu(p, ntu_frames(rng, 3))

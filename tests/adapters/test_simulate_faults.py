@@ -337,6 +337,7 @@ def test_invariants_for_any_config(n, seconds, rate, seed, faults):
         assert not np.any(gross_outlier_mask(r, s) & ~finite)
 
 
+@pytest.mark.slow
 def test_occlusion_episode_mix_matches_configuration():
     fc = _only("occlusion")
     snap_n = drift_n = nt_n = tracked_n = 0

@@ -120,6 +120,7 @@ def test_fault_names():
     assert "mirror" not in FaultConfig.from_names("all,-mirror").enabled()
 
 
+@pytest.mark.slow
 def test_cli_writes_a_session(tmp_path):
     p = tmp_path / "raw.mcap"
     res = _kinlog("simulate", "-o", str(p), "--sensors", "3", "--seconds", "2", "--seed", "3",
@@ -130,6 +131,7 @@ def test_cli_writes_a_session(tmp_path):
     assert prov is not None and prov.params["subject"]["height_m"] == 1.6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args,word", [
     (["--sensors", "0"], "--sensors"),
     (["--seconds", "-5"], "--seconds"),
@@ -145,6 +147,7 @@ def test_cli_errors_are_one_line(tmp_path, args, word):
     assert not (tmp_path / "raw.mcap").exists()
 
 
+@pytest.mark.slow
 def test_cli_refuses_overwrite(tmp_path):
     p = tmp_path / "raw.mcap"
     assert _kinlog("simulate", "-o", str(p), "--seconds", "1").returncode == 0

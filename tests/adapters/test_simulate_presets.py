@@ -84,6 +84,7 @@ def test_limp_zero_is_the_symmetric_gait_and_one_limps() -> None:
     assert abs(lag[1] - 0.5) < 0.03 and abs(lag[0] - 0.4) < 0.06
 
 
+@pytest.mark.slow
 def test_cli_presets(tmp_path) -> None:
     out = tmp_path / "s" / "raw.mcap"
     res = subprocess.run([sys.executable, "-m", "kinlog.cli", "simulate", "-o", str(out), "--seconds", "2",

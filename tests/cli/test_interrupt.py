@@ -15,6 +15,8 @@ import pytest
 
 from tests.pipeline.sessions import copy_raw, simulated_session
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 REPO = Path(__file__).resolve().parents[2]
 PAPER = REPO / "pipelines" / "paper.toml"
 OUTPUTS = {"clean": "clean.mcap", "align": "aligned.mcap", "fuse": "fused.mcap", "report": "report.json"}

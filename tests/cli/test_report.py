@@ -25,6 +25,7 @@ def _rerun() -> str:
     return shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
 
+@pytest.mark.slow
 def test_report_command_prints_tables_and_writes(app, tmp_path):
     d = write_session(tmp_path / "s", seed=5)
     res = CliRunner().invoke(app, ["report", str(d), "--no-figures"], env={"COLUMNS": "160"})
@@ -40,6 +41,7 @@ def test_report_command_bad_folder(app, tmp_path):
     assert isinstance(res.exception, InputError)
 
 
+@pytest.mark.slow
 def test_view_without_display_prints_the_command(app, tmp_path, monkeypatch):
     d = write_session(tmp_path / "v", seed=6)
     from kinlog.report import write_report
@@ -102,6 +104,7 @@ def test_demo_missing_recording_is_a_clear_error(monkeypatch, tmp_path):
         demo.demo_recording()
 
 
+@pytest.mark.slow
 def test_demo_runs_the_default_pipeline(app, tmp_path, monkeypatch):
     src = write_session(tmp_path / "src", seed=7, stages=())
     monkeypatch.setattr(demo, "demo_recording", lambda: src / "raw.mcap")

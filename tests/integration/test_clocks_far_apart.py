@@ -24,6 +24,7 @@ from kinlog.io import Provenance, new_session_id, read_calibrations, read_fused
 from kinlog.metrics.truth import clock_offset_error_s
 from kinlog.tasks.importers import write_session
 
+pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT = str(REPO / "pipelines" / "default.toml")
 SEED, SECONDS = 21, 30.0

@@ -14,6 +14,8 @@ import pytest
 
 from tests.conftest import NTU_DIR, REPO, rerun_cli
 
+pytestmark = pytest.mark.integration
+
 
 def _kinlog(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "kinlog.cli", *args], capture_output=True, text=True)

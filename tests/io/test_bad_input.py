@@ -91,6 +91,7 @@ def test_empty_channel(tmp_path):
         read_raw(p)
 
 
+@pytest.mark.slow
 def test_cli_bad_inputs_one_line_nonzero(tmp_path, good):
     (tmp_path / "bad.mcap").write_text("nope")
     trunc = tmp_path / "trunc.mcap"

@@ -66,6 +66,7 @@ def test_failing_sessions_are_reported_and_the_others_complete(tmp_path: Path) -
     assert set(doc["methods"]["joint_rmse_m"]["kinlog"]["values"]) == {"subject1/walk", "subject4/walk"}
 
 
+@pytest.mark.slow
 def test_processes_and_inline_give_the_same_summary(tmp_path: Path) -> None:
     root = _archive(tmp_path / "a", 3)
     run_batch(_pipeline(), root, workers=1, tasks=TASKS)

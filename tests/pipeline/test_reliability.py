@@ -24,6 +24,8 @@ from tests.pipeline.cli import run_main
 from tests.pipeline.fakes import TASKS, make_session
 from tests.pipeline.sessions import copy_raw, simulated_session
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 REPO = Path(__file__).resolve().parents[2]
 PIPELINES = {n: REPO / "pipelines" / f"{n}.toml" for n in ("paper", "default")}
 STAGE_FILES = ("clean.mcap", "aligned.mcap", "fused.mcap")

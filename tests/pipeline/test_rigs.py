@@ -19,6 +19,8 @@ from kinlog.tasks.simulate import run_simulate
 from kinlog.types import TrackingState
 from tests.pipeline.cli import run_main
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 NAMES = ("front_left", "cam_b", "rear", "Sensor_4", "x5", "lab_pc6", "k7", "side_r")
 # (sensors, seconds, joint set): short sessions. Two sensors face each other across the subject
 # (90 and 270 deg); their clock search needs more gait than a rig with a sensor behind (on 12 s

@@ -20,6 +20,8 @@ from kinlog.report import build_report, write_report
 from kinlog.report.reference import ReferenceOptions, read_transform_file
 from kinlog.types import RigidTransform
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "report.md"
 LAB = RigidTransform(Rotation.from_euler("zyx", [35.0, -12.0, 4.0], degrees=True).as_matrix(), np.array([1.4, -0.3, 2.9]))
 CLOCK_NS = 2_500_000_000  # reference clock - true clock

@@ -29,6 +29,8 @@ from kinlog.types import Skeletons
 from tests.conftest import command_app
 from tests.report.test_reference import LAB, _write_session
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 SEEDS = (3, 11)  # 3: the largest common rigid error of the fusion among 15b's seeds; 11: a fresh one
 SECONDS = 20.0
 RATE_HZ = 100.0

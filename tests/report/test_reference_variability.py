@@ -19,6 +19,8 @@ import pytest
 from kinlog.report import build_report
 from tests.report.test_reference import _reference, _write_session
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 PARAMS = ("step_width_m", "step_length_m", "stride_time_s", "cadence_steps_per_min", "knee_flexion_range_deg")
 
 

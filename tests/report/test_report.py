@@ -12,6 +12,8 @@ from kinlog.report import build_report, write_report
 from kinlog.report.markdown import render_markdown, table1
 from tests.report.conftest import write_session
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "report.md"
 METHODS = ("AWF", "RO+AF", "RO+AWF", "kinlog")
 

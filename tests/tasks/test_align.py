@@ -29,6 +29,7 @@ def _write_clean(path: Path, seed: int = 0, duration: float = 14.0) -> dict:
     return truth
 
 
+@pytest.mark.slow
 def test_run_align_round_trip(tmp_path: Path) -> None:
     clean = tmp_path / "clean.mcap"
     truth = _write_clean(clean)

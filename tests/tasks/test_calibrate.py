@@ -18,6 +18,8 @@ from kinlog.types import Calibration
 from tests.pipeline.cli import run_main
 from tests.stages.align.pool_toy import BUMP, REF, TRUE, toy_session
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 _kinlog = run_main
 
 

@@ -47,6 +47,7 @@ def test_run_fuse_roundtrip(tmp_path: Path, aligned_mcap: tuple[Path, dict]) -> 
     assert rrd.stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_cli_fuse(tmp_path: Path, aligned_mcap: tuple[Path, dict]) -> None:
     path, _ = aligned_mcap
     out = tmp_path / "fused.mcap"

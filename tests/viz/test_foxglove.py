@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import foxglove_schemas_protobuf  # noqa: F401  (the foxglove extra, which make installs)
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 import kinlog.viz.foxglove as fx
@@ -41,6 +42,7 @@ def test_frame_transform_puts_the_kinect_up_axis_on_world_z():
     np.testing.assert_allclose([msg.translation.x, msg.translation.y, msg.translation.z], [0.0, 0.5, 0.0])
 
 
+@pytest.mark.slow
 def test_demo_files_carry_the_foxglove_channels(session):
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
@@ -69,6 +71,7 @@ def test_demo_files_carry_the_foxglove_channels(session):
         assert n_scene > 500, name  # ~20 s at 30 Hz
 
 
+@pytest.mark.slow
 def test_pipeline_off_switch(session, tmp_path):
     from kinlog.io import Recording
     from kinlog.stages.fuse import FuseParams

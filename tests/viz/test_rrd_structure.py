@@ -9,10 +9,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rerun.chunk import RrdReader
 
 from kinlog.viz.rr import SENSOR_COLORS, TIMELINE
 from kinlog.viz.session import session_in_folder
+
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
 
 STAGE_RRDS = ("clean.rrd", "aligned.rrd", "fused.rrd", "report.rrd")
 ROOTS_3D = {"clean.rrd": ("/raw", "/clean"), "aligned.rrd": ("/aligned",), "fused.rrd": ("/fused",)}

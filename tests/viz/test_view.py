@@ -12,6 +12,7 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
@@ -25,6 +26,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+@pytest.mark.slow
 def test_print_is_one_unwrapped_line(session):
     from kinlog.cli.main import _load, app
 
@@ -36,6 +38,7 @@ def test_print_is_one_unwrapped_line(session):
     assert lines[0].strip().endswith("kinlog.rbl") and "clean.rrd" in lines[0] and "fused.rrd" in lines[0]
 
 
+@pytest.mark.slow
 def test_web_prints_one_url_serves_it_and_stops_on_ctrl_c(session):
     exe = str(Path(sys.executable).with_name("kinlog"))
     wport, gport = _free_port(), _free_port()
@@ -73,6 +76,7 @@ def test_time_columns_session_time_and_wall_clock(tmp_path):
     assert str(rb.column(WALL_TIMELINE).type).startswith("timestamp")
 
 
+@pytest.mark.slow
 def test_a_broken_rrd_is_one_error_line_before_any_viewer(session, tmp_path):
     import shutil
 

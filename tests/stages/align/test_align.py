@@ -337,6 +337,7 @@ def test_mirror_score_sign() -> None:
 # --- the whole stage ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_align_session_recovers_rig_clock_mirrors_and_swaps(seed: int) -> None:
     sk, truth = session(seed, duration=40.0, swaps=True, drops=0.01)
@@ -393,6 +394,7 @@ def test_compose_clocks_is_the_composition_of_the_two_maps() -> None:
     assert np.isclose(c.offset_std_ns, 5e5)
 
 
+@pytest.mark.slow
 def test_a_clock_without_a_clear_peak_is_synchronised_through_another_sensor(monkeypatch: pytest.MonkeyPatch) -> None:
     import kinlog.stages.align as align_mod
 
@@ -419,6 +421,7 @@ def test_a_clock_without_a_clear_peak_is_synchronised_through_another_sensor(mon
         align_session(sk, K3)
 
 
+@pytest.mark.slow
 def test_a_fit_on_a_wrong_clock_is_flagged_suspect(monkeypatch: pytest.MonkeyPatch) -> None:
     import dataclasses
 
@@ -438,6 +441,7 @@ def test_a_fit_on_a_wrong_clock_is_flagged_suspect(monkeypatch: pytest.MonkeyPat
     assert res.summary["sensors"]["kinect1"]["suspect_fit"] and not res.summary["sensors"]["kinect2"]["suspect_fit"]
 
 
+@pytest.mark.slow
 def test_align_with_a_given_calibration_matches() -> None:
     sk, truth = session(5, duration=30.0)
     res = align_session(sk, K3)

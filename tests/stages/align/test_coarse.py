@@ -56,6 +56,7 @@ def test_a_clock_minutes_away_is_found_and_refined() -> None:
     assert abs(fit.offset_ns - true_ns) < 2e6
 
 
+@pytest.mark.slow
 def test_align_session_with_every_clock_minutes_apart_equals_the_synchronised_one() -> None:
     sk, truth = session(6, duration=30.0)
     near = align_session(sk, KINECT3)

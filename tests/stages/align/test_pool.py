@@ -42,6 +42,7 @@ def test_session_pairs_undo_the_session_transform() -> None:
     assert 0.028 < np.sqrt(np.mean(d ** 2)) < 0.035
 
 
+@pytest.mark.slow
 def test_pool_beats_sessions_and_its_errors_shrink() -> None:
     sessions = _sessions(8)
     pool = pool_rig(sessions, REF)
@@ -60,6 +61,7 @@ def test_pool_beats_sessions_and_its_errors_shrink() -> None:
         assert all(not c.disagrees for c in pool.sensors[s].checks)
 
 
+@pytest.mark.slow
 def test_a_sensor_moved_between_two_sessions_is_named() -> None:
     # kinect2 turned 2 deg and shifted 5 cm from the 6th of 8 sessions on
     sessions = _sessions(8, seed0=20, moved_from=5)
@@ -75,6 +77,7 @@ def test_a_sensor_moved_between_two_sessions_is_named() -> None:
     assert all(1.5 < c.rotation_deg < 2.5 and c.disagrees for c in moved)
 
 
+@pytest.mark.slow
 def test_a_move_before_the_last_sessions_keeps_the_later_pose_when_they_are_most() -> None:
     sessions = _sessions(7, seed0=40, moved_from=2)  # s01, s02 differ from s03..s07
     pool = pool_rig(sessions, REF)
@@ -84,6 +87,7 @@ def test_a_move_before_the_last_sessions_keeps_the_later_pose_when_they_are_most
     assert _rot_err(p2.fit.transform, BUMP.compose(TRUE["kinect2"])) < 0.3
 
 
+@pytest.mark.slow
 def test_one_odd_session_is_named_and_left_out() -> None:
     sessions = _sessions(6, seed0=60, moved_only=2, sensor="kinect1")
     pool = pool_rig(sessions, REF)

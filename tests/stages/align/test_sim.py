@@ -57,6 +57,7 @@ def test_paper_rig_clock_mirror_and_transform(seed: int) -> None:
     assert res.summary["sensors"]["kinect1"]["dropped_frames"] >= 0
 
 
+@pytest.mark.slow
 def test_leg_swaps_recall_without_clean_relabelling() -> None:
     """The cleaner relabels most swaps itself; with a passthrough cleaner align must find them."""
     sim, clean = _session(13, passthrough=True)
@@ -72,6 +73,7 @@ def test_leg_swaps_recall_without_clean_relabelling() -> None:
     assert n_true > 50
 
 
+@pytest.mark.slow
 def test_calibration_reuse_across_sessions() -> None:
     """One session's calibration on another session of the same rig: nearly the same result.
 

@@ -297,6 +297,7 @@ def test_cross_view_pass_on_simulated_sessions(seed: int, sim_mod) -> None:
     assert p1 >= 0.87 and p1 > p0 - 0.03, (p0, p1)
 
 
+@pytest.mark.slow
 def test_run_clean_with_cross_view_records_the_aligned_input(tmp_path, sim_mod) -> None:
     from kinlog.errors import InputError
     from kinlog.io import Recording, read_skeletons
@@ -331,6 +332,7 @@ def test_run_clean_with_cross_view_records_the_aligned_input(tmp_path, sim_mod) 
         run_clean(raw, tmp_path / "x.mcap", CleanParams.paper(), cross_view_path=tmp_path / "aligned.pass1.mcap")
 
 
+@pytest.mark.slow
 def test_cli_cross_view_option(tmp_path, sim_mod) -> None:
     from typer.testing import CliRunner
 

@@ -10,6 +10,8 @@ from kinlog.stages.clean.kmeans import kmeanspp_init, lloyd, simplified_silhouet
 from kinlog.stages.clean.rules import cluster_rules
 from tests.stages.clean.clean_toy import walker
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 
 def _series(seed: int) -> tuple[np.ndarray, np.ndarray]:
     """25 gait-like joint series of one toy walker with spikes and gaps: (25, N, 3), mask."""

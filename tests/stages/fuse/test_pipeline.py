@@ -44,6 +44,7 @@ def sim_sessions() -> list:
     return out
 
 
+@pytest.mark.slow
 def test_default_against_truth_on_simulated_sessions(sim_sessions: list) -> None:
     """Measured (docs/fuse.md, seeds 0-7 and 40-44): the default (weights, fixed-lag CV smoother,
     bone-length projection) is ~0.80x the average's RMSE (per seed 0.78-0.83) and ~0.47x the best
