@@ -12,6 +12,8 @@ import pytest
 from tests.fuzz.harness import cases_from_env, run_cases
 from tests.fuzz.targets import NTU, TARGETS
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 CI_CASES = 30  # per target; the whole file runs in well under a minute
 
 

@@ -15,6 +15,8 @@ from kinlog.pipeline.batch import THREAD_ENV, run_batch, threads_per_worker
 from kinlog.pipeline.config import Pipeline
 from tests.pipeline.fakes import TASKS, FakeParams, make_session
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 REPO = Path(__file__).resolve().parents[2]
 
 PROBE = """

@@ -86,6 +86,7 @@ def app() -> typer.Typer:
     return command_app(cli)
 
 
+@pytest.mark.slow
 def test_cli(app: typer.Typer, tmp_path: Path) -> None:
     clean = tmp_path / "clean.mcap"
     _write_clean(clean, seed=2, duration=10.0)

@@ -19,6 +19,8 @@ from kinlog.stages.align import AlignParams, align_session
 from kinlog.stages.align.calibfile import dump_calibration, parse_calibration
 from kinlog.types import Correction, Fault
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 REF = "kinect3"
 
 
@@ -57,7 +59,6 @@ def test_paper_rig_clock_mirror_and_transform(seed: int) -> None:
     assert res.summary["sensors"]["kinect1"]["dropped_frames"] >= 0
 
 
-@pytest.mark.slow
 def test_leg_swaps_recall_without_clean_relabelling() -> None:
     """The cleaner relabels most swaps itself; with a passthrough cleaner align must find them."""
     sim, clean = _session(13, passthrough=True)
@@ -73,7 +74,6 @@ def test_leg_swaps_recall_without_clean_relabelling() -> None:
     assert n_true > 50
 
 
-@pytest.mark.slow
 def test_calibration_reuse_across_sessions() -> None:
     """One session's calibration on another session of the same rig: nearly the same result.
 

@@ -280,6 +280,7 @@ def _headline(sim: object, results: dict) -> tuple[float, float]:
     return h.precision, h.recall
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 3, 41])
 def test_cross_view_pass_on_simulated_sessions(seed: int, sim_mod) -> None:
     """Measured on these 20 s sessions when written (headline scoring, usable joints): first pass

@@ -16,6 +16,8 @@ from kinlog.joints import KINECT_V2 as JS
 from kinlog.stages.clean import CleanParams, clean_session
 from kinlog.types import Correction, Reason
 
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
+
 
 def score(sim: object, results: dict, *, count_unusable: bool = False) -> tuple[float, float]:
     """Precision and recall of rejections against ``Fault.GROSS``, in raw label order.
