@@ -1,5 +1,5 @@
 """A small synthetic session on disk (raw with truth -> clean -> aligned -> fused), built from
-the analytic walker of kinlog.metrics.synthetic and the stage functions in memory."""
+the analytic walker of kinlog.testing.walker and the stage functions in memory."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 
 from kinlog.io import McapOut, Provenance, input_record
 from kinlog.joints import KINECT_V2
-from kinlog.metrics.synthetic import Walker
+from kinlog.testing.walker import Walker
 from kinlog.types import (
     Fault,
     RawBodies,
@@ -75,9 +75,10 @@ def make_truth_and_raws(seed: int = 0, duration_s: float = 8.0, n_sensors: int =
 
 def write_session(folder: Path, seed: int = 0, *, truth: bool = True, stages: tuple[str, ...] = ("clean", "align", "fuse"),
                   n_sensors: int = 3) -> Path:
-    clean_mod = pytest.importorskip("kinlog.stages.clean")
-    align_mod = pytest.importorskip("kinlog.stages.align")
-    fuse_mod = pytest.importorskip("kinlog.stages.fuse")
+    import kinlog.stages.align as align_mod
+    import kinlog.stages.clean as clean_mod
+    import kinlog.stages.fuse as fuse_mod
+
     folder.mkdir(parents=True, exist_ok=True)
     _, tr, raws, infos = make_truth_and_raws(seed, n_sensors=n_sensors)
     raw_p = folder / "raw.mcap"

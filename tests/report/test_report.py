@@ -6,11 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import write_session
 
 from kinlog.errors import InputError
 from kinlog.report import build_report, write_report
 from kinlog.report.markdown import render_markdown, table1
+from tests.report.conftest import write_session
+
+pytestmark = pytest.mark.slow  # whole sessions through several stages, or processes
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "report.md"
 METHODS = ("AWF", "RO+AF", "RO+AWF", "kinlog")
@@ -178,7 +180,6 @@ def test_raw_only_and_empty_folder(tmp_path):
 
 
 def test_single_sensor_has_no_loo(tmp_path):
-    pytest.importorskip("kinlog.stages.align")
     d = write_session(tmp_path / "one", seed=4, stages=("clean",), n_sensors=1)
     rep = build_report(d).data
     assert rep["methods"]["RO+AF"]["loo_rmse_m"] is None

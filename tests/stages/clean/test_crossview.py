@@ -19,7 +19,7 @@ from kinlog.stages.clean import (
 )
 from kinlog.stages.clean.crossview import label_index
 from kinlog.types import Calibration, Reason, RigidTransform, Skeletons, TrackingState
-from tests.stages.clean_toy import walker
+from tests.stages.clean.clean_toy import walker
 
 RATE = 30.0
 N = 300
@@ -260,8 +260,10 @@ def test_bad_calibrations_and_parameters() -> None:
 
 @pytest.fixture
 def sim_mod():
-    """The simulator (the simulated-session tests skip without it; the toy tests above do not)."""
-    return pytest.importorskip("kinlog.adapters.simulate")
+    """The simulator."""
+    import kinlog.adapters.simulate
+
+    return kinlog.adapters.simulate
 
 
 def _headline(sim: object, results: dict) -> tuple[float, float]:
@@ -278,6 +280,7 @@ def _headline(sim: object, results: dict) -> tuple[float, float]:
     return h.precision, h.recall
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 3, 41])
 def test_cross_view_pass_on_simulated_sessions(seed: int, sim_mod) -> None:
     """Measured on these 20 s sessions when written (headline scoring, usable joints): first pass
@@ -295,6 +298,7 @@ def test_cross_view_pass_on_simulated_sessions(seed: int, sim_mod) -> None:
     assert p1 >= 0.87 and p1 > p0 - 0.03, (p0, p1)
 
 
+@pytest.mark.slow
 def test_run_clean_with_cross_view_records_the_aligned_input(tmp_path, sim_mod) -> None:
     from kinlog.errors import InputError
     from kinlog.io import Recording, read_skeletons
@@ -329,6 +333,7 @@ def test_run_clean_with_cross_view_records_the_aligned_input(tmp_path, sim_mod) 
         run_clean(raw, tmp_path / "x.mcap", CleanParams.paper(), cross_view_path=tmp_path / "aligned.pass1.mcap")
 
 
+@pytest.mark.slow
 def test_cli_cross_view_option(tmp_path, sim_mod) -> None:
     from typer.testing import CliRunner
 

@@ -12,8 +12,8 @@ import pytest
 from kinlog.errors import ParameterError
 from kinlog.io import McapOut, Provenance, Recording, read_fused, read_weights
 from kinlog.stages.fuse import FuseParams, fuse
-from kinlog.stages.fuse.synthetic import default_mix, synth_session
 from kinlog.tasks.fuse import run_fuse
+from kinlog.testing.aligned import default_mix, synth_session
 
 
 @pytest.fixture
@@ -47,6 +47,7 @@ def test_run_fuse_roundtrip(tmp_path: Path, aligned_mcap: tuple[Path, dict]) -> 
     assert rrd.stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_cli_fuse(tmp_path: Path, aligned_mcap: tuple[Path, dict]) -> None:
     path, _ = aligned_mcap
     out = tmp_path / "fused.mcap"

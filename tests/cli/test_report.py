@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 import typer
-from conftest import write_session
 from typer.testing import CliRunner
 
 import kinlog.cli.report as cli
@@ -14,6 +13,7 @@ from kinlog.errors import InputError, OutputError
 from kinlog.report import demo
 from kinlog.viz.blueprint import has_display, session_rrds, view_command
 from tests.conftest import command_app
+from tests.report.conftest import write_session
 
 
 @pytest.fixture(scope="module")
@@ -25,6 +25,7 @@ def _rerun() -> str:
     return shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
 
+@pytest.mark.slow
 def test_report_command_prints_tables_and_writes(app, tmp_path):
     d = write_session(tmp_path / "s", seed=5)
     res = CliRunner().invoke(app, ["report", str(d), "--no-figures"], env={"COLUMNS": "160"})
@@ -40,6 +41,7 @@ def test_report_command_bad_folder(app, tmp_path):
     assert isinstance(res.exception, InputError)
 
 
+@pytest.mark.slow
 def test_view_without_display_prints_the_command(app, tmp_path, monkeypatch):
     d = write_session(tmp_path / "v", seed=6)
     from kinlog.report import write_report
@@ -102,8 +104,8 @@ def test_demo_missing_recording_is_a_clear_error(monkeypatch, tmp_path):
         demo.demo_recording()
 
 
+@pytest.mark.slow
 def test_demo_runs_the_default_pipeline(app, tmp_path, monkeypatch):
-    pytest.importorskip("kinlog.tasks.fuse")
     src = write_session(tmp_path / "src", seed=7, stages=())
     monkeypatch.setattr(demo, "demo_recording", lambda: src / "raw.mcap")
     out = tmp_path / "demo-out"

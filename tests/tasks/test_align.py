@@ -18,7 +18,7 @@ from kinlog.stages.align import AlignParams
 from kinlog.tasks.align import run_align
 from kinlog.types import Correction
 from tests.conftest import command_app, rerun_cli
-from tests.stages.test_align import rel_truth, rot_err_deg, session
+from tests.stages.align.test_align import rel_truth, rot_err_deg, session
 
 
 def _write_clean(path: Path, seed: int = 0, duration: float = 14.0) -> dict:
@@ -29,6 +29,7 @@ def _write_clean(path: Path, seed: int = 0, duration: float = 14.0) -> dict:
     return truth
 
 
+@pytest.mark.slow
 def test_run_align_round_trip(tmp_path: Path) -> None:
     clean = tmp_path / "clean.mcap"
     truth = _write_clean(clean)
@@ -85,6 +86,7 @@ def app() -> typer.Typer:
     return command_app(cli)
 
 
+@pytest.mark.slow
 def test_cli(app: typer.Typer, tmp_path: Path) -> None:
     clean = tmp_path / "clean.mcap"
     _write_clean(clean, seed=2, duration=10.0)
