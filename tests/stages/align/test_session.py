@@ -14,7 +14,7 @@ from kinlog.stages.align import align_session
 from kinlog.stages.align.facing import relabel
 from kinlog.stages.align.resample import resample
 from kinlog.types import Correction
-from tests.stages.test_align import K3, session
+from tests.stages.align.test_align import K3, session
 
 ALIGN_DIR = Path(kinlog.stages.align.__file__).parent
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from kinlog.stages.align.params import TimeSyncParams
 from kinlog.stages.align.timesync import _fit_offsets, _layout
-from tests.stages.test_align import session
+from tests.stages.align.test_align import session
 
 P = TimeSyncParams()
 

@@ -13,7 +13,7 @@ from kinlog.errors import ParameterError
 from kinlog.joints import KINECT_V2
 from kinlog.stages.clean import CleanParams, checks, clean_sensor
 from kinlog.types import Reason
-from tests.stages.clean_toy import as_raw, walker
+from tests.stages.clean.clean_toy import as_raw, walker
 
 BUILTIN = ("tracking", "leg_swap", "region", "velocity", "structure", "lateral", "twin", "bone", "phase")
 HAND = KINECT_V2.joints.index("HandLeft")
