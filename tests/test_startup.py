@@ -44,15 +44,20 @@ def test_loaded_pipeline_and_task_table_import_nothing_heavy() -> None:
     toml = REPO / "pipelines" / "default.toml"
     load = f"load_pipeline({str(toml)!r})" if toml.is_file() else "default_pipeline()"
     code = ("from kinlog.pipeline.config import default_pipeline, load_pipeline\n"
-            "from kinlog.pipeline.runner import default_tasks\n"
-            f"{load}\nt = default_tasks()\nassert set(t) == {{'preflight', 'clean', 'align', 'fuse', 'report'}}")
+            "from kinlog.pipeline.runner import default_tasks\nfrom kinlog.pipeline.steps import build_steps\n"
+            f"s = build_steps({load})\nt = default_tasks()\nassert {{x.task for x in s}} | {{'preflight'}} == set(t)")
     assert _loaded_after(code) == []
 
 
-def test_lazy_task_calls_the_named_function_and_pickles() -> None:
-    from kinlog.pipeline.runner import LazyTask, default_tasks
+def test_task_wrappers_pickle_and_call_the_task() -> None:
+    from kinlog.pipeline.runner import default_tasks, fuse_task
 
-    task = LazyTask("os.path", "join")
-    assert task("a", "b") == str(Path("a") / "b")
-    again = pickle.loads(pickle.dumps(default_tasks()["fuse"]))  # batch workers receive the table
-    assert again == LazyTask("kinlog.tasks.fuse", "run_fuse")
+    again = pickle.loads(pickle.dumps(default_tasks()))  # batch workers receive the table
+    assert again["fuse"] is fuse_task
+    # the wrapper imports the task where it is called: a wrong input is the task's own error
+    import pytest
+
+    from kinlog.errors import InputError
+
+    with pytest.raises(InputError):
+        again["fuse"](REPO / "no-such-aligned.mcap", REPO / "never-written.mcap")

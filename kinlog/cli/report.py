@@ -47,7 +47,8 @@ def report(
         None, "--reference-transform", help="known transform reference frame -> fused frame: a JSON file "
         '{"rotation": 3x3, "translation_m": [x, y, z]} (default: estimated)'),
 ) -> None:
-    """The paper's tables and figures for a session: report.md, report.json, PNGs, report.rrd."""
+    """The paper's tables and figures for a session: report.md, report.json, PNGs, report.rrd (and
+    the baselines' fused.awf/ro-af/ro-awf.mcap when they are missing or stale)."""
     from kinlog.report import write_report
     from kinlog.report.reference import REFERENCE_FILE, ReferenceOptions, offset_ns_from_ms, read_transform_file
 
@@ -60,6 +61,9 @@ def report(
         clock_offset_ns=None if reference_offset_ms is None else offset_ns_from_ms(reference_offset_ms),
         transform=None if reference_transform is None else read_transform_file(reference_transform))
     con = Console()
+    from kinlog.pipeline.runner import run_baselines
+
+    run_baselines(session)  # the paper's baselines as files (kinlog.pipeline.steps); fresh ones are kept
     out = write_report(session, figures=figures, rrd=rrd, reference_options=opts)
     print_tables(json.loads(Path(out["report_json"]).read_text(encoding="utf-8")), con)
     con.print(f"wrote {out['report_md']}, {out['report_json']}"

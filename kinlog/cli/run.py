@@ -65,11 +65,12 @@ def run(
     reference: str | None = typer.Option(None, "--reference", help=_REFERENCE_HELP),
 ) -> None:
     """Run clean -> align -> fuse -> report over one session; up-to-date stages are skipped."""
-    from kinlog.pipeline.runner import STEPS, run_session
+    from kinlog.pipeline.runner import run_session
+    from kinlog.pipeline.steps import build_steps
 
     pl = _with_calibration(_pipeline(pipeline, reference), calibration)
     con = Console()
-    steps = list(STEPS) if pl.report.enabled else list(STEPS[:-1])
+    steps = [s.name for s in build_steps(pl)]
     LEDGER.plan(steps)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=con, transient=True) as bar:

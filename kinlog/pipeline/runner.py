@@ -1,23 +1,20 @@
-"""Run a pipeline over one session folder, incrementally.
+"""Run a pipeline over one session folder, incrementally, by walking its steps.
 
-``SESSION/raw.mcap -> clean.mcap -> aligned.mcap -> fused.mcap -> report.md/report.json``, each
-stage also writing an ``.rrd`` named after its output (``clean.rrd``, ``aligned.rrd``,
-``fused.rrd``, ``report.rrd``). A stage is skipped when its existing output's
-provenance records the same parameters and the same SHA-256 of every input as now (and its
-``.rrd`` exists when rerun logs are wanted); ``force`` redoes every stage. The report has no
+The steps are data (``kinlog.pipeline.steps.build_steps``): ``raw.mcap -> clean.mcap ->
+aligned.mcap -> fused.mcap``, the paper's baselines (``fused.awf.mcap``, ``fused.ro-af.mcap``,
+``fused.ro-awf.mcap``) and ``report.md/report.json``; each stage also writes an ``.rrd`` named
+after its output (``clean.rrd``, ``aligned.rrd``, ``fused.rrd``, ``report.rrd``; the baselines
+and the first pass of a two-pass clean write none). A step is skipped when its existing
+output's provenance records the same stage, parameters and SHA-256 of every input as now (and
+its ``.rrd`` exists when rerun logs are wanted); ``force`` redoes every step. The report has no
 MCAP provenance of its own, so the runner keeps the hashes it was made from in
-``SESSION/run.json`` (written atomically after every run, with what ran and how long it took).
-
-With ``[clean.cross_view] enabled`` the clean step is two passes: ``raw.mcap -> clean.pass1.mcap
--> aligned.pass1.mcap`` (per-sensor cleaning and a first align), then ``clean --cross-view``
--> ``clean.mcap`` (its provenance lists ``aligned.pass1.mcap`` as an input); align then runs on
-the final ``clean.mcap`` as usual.
+``SESSION/run.json`` (written atomically after every run, with what ran and how long it took),
+and a report is stale whenever a step before it ran.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import logging
 import time
@@ -32,25 +29,14 @@ from kinlog.io.atomic import atomic_write_text, remove_stale_temporaries
 from kinlog.pipeline.config import Pipeline, canonical_json, params_json
 from kinlog.pipeline.lock import session_lock
 from kinlog.pipeline.preflight import preflight
+from kinlog.layout import ALIGNED, BASELINE_FILES, CLEAN, FUSED, RAW, REFERENCE, REPORT_JSON
+from kinlog.pipeline.steps import Step, baseline_steps, build_steps
 
 log = logging.getLogger(__name__)
 
-RAW = "raw.mcap"
 RUN_RECORD = "run.json"
-REPORT_JSON = "report.json"
-# stage -> (input file, output file); the order is the order of the pipeline
-STAGE_FILES: dict[str, tuple[str, str]] = {
-    "clean": (RAW, "clean.mcap"),
-    "align": ("clean.mcap", "aligned.mcap"),
-    "fuse": ("aligned.mcap", "fused.mcap"),
-}
-STEPS = (*STAGE_FILES, "report")
-# with [clean.cross_view] enabled the clean step is clean -> align -> clean --cross-view; the
-# first pass keeps its files under these names
-CLEAN_PASS1 = "clean.pass1.mcap"
-ALIGNED_PASS1 = "aligned.pass1.mcap"
 # files the report reads; a change to any of them makes the report stale
-REPORT_INPUTS = (RAW, "clean.mcap", "aligned.mcap", "fused.mcap", "reference.mcap")  # reference: issue 15
+REPORT_INPUTS = (RAW, CLEAN, ALIGNED, FUSED, REFERENCE, *BASELINE_FILES)
 
 Progress = Callable[[str, str, str], None]
 """``progress(step, event, detail)``: event is ``start``, ``ran`` or ``skipped``."""
@@ -106,25 +92,42 @@ class SessionRun:
 # --- the task table ------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class LazyTask:
-    """A task function named by module and attribute, imported at its first call: a run whose
-    stages are all up to date imports no task, stage or viewer module (and the table pickles)."""
+# Each wrapper imports its task where it is called: a run whose steps are all up to date imports
+# no task, stage or viewer module, and the table pickles (batch workers receive it).
 
-    module: str
-    name: str
 
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        return getattr(importlib.import_module(self.module), self.name)(*args, **kwargs)
+def clean_task(*args: Any, **kwargs: Any) -> Any:
+    """``kinlog.tasks.clean.run_clean``."""
+    from kinlog.tasks.clean import run_clean
+
+    return run_clean(*args, **kwargs)
+
+
+def align_task(*args: Any, **kwargs: Any) -> Any:
+    """``kinlog.tasks.align.run_align``."""
+    from kinlog.tasks.align import run_align
+
+    return run_align(*args, **kwargs)
+
+
+def realign_task(*args: Any, **kwargs: Any) -> Any:
+    """``kinlog.tasks.realign.run_realign`` (the AWF baseline's align with the session's calibrations)."""
+    from kinlog.tasks.realign import run_realign
+
+    return run_realign(*args, **kwargs)
+
+
+def fuse_task(*args: Any, **kwargs: Any) -> Any:
+    """``kinlog.tasks.fuse.run_fuse``."""
+    from kinlog.tasks.fuse import run_fuse
+
+    return run_fuse(*args, **kwargs)
 
 
 def default_tasks() -> dict[str, Callable[..., Any]]:
-    """The real task functions, imported on first use (``kinlog.tasks.<stage>.run_<stage>``)."""
-    out: dict[str, Callable[..., Any]] = {stage: LazyTask(f"kinlog.tasks.{stage}", f"run_{stage}")
-                                          for stage in STAGE_FILES}
-    out["report"] = run_report
-    out["preflight"] = preflight
-    return out
+    """The real task functions by task name (``Step.task``), each imported on first use."""
+    return {"clean": clean_task, "align": align_task, "realign": realign_task, "fuse": fuse_task,
+            "report": run_report, "preflight": preflight}
 
 
 def run_report(session_dir: Path, options: Any, *, rrd: bool = True, pipeline: str = "") -> dict[str, Any]:
@@ -163,6 +166,41 @@ def run_session(
         return run_steps(pipeline, sdir, force=force, rrd=rrd, progress=progress, tasks=table)
 
 
+def run_baselines(session_dir: str | Path, *, force: bool = False,
+                  tasks: Mapping[str, Callable[..., Any]] | None = None) -> list[StageRun]:
+    """The paper's baseline steps over a session made before (``kinlog report``), under its lock:
+    the default clean and fuse classes' paper settings and the align parameters its aligned.mcap
+    records. A step whose inputs are not there is left out (the report names the missing file);
+    up-to-date ones are skipped. Returns what ran or was skipped.
+
+    Raises InputError when ``session_dir`` is not a folder; any KinlogError of a stage.
+    """
+    from kinlog.pipeline.config import params_class
+
+    sdir = Path(session_dir)
+    if not sdir.is_dir():
+        raise InputError(f"{sdir}: not a session folder")
+    steps = baseline_steps(params_class("clean")(), _recorded_align_params(sdir / ALIGNED), params_class("fuse")())
+    with session_lock(sdir):
+        walk = _Walk(sdir, dict(tasks) if tasks is not None else default_tasks(), "", False, force,
+                     lambda step, event, detail: None, {})
+        return [walk.run(s) for s in steps if all((sdir / n).exists() for n in s.inputs)]
+
+
+def _recorded_align_params(aligned: Path) -> Any:
+    """The align parameters ``aligned`` records (the defaults when it is missing or records none)."""
+    from kinlog.pipeline.config import build_params, params_class
+
+    cls = params_class("align")
+    try:
+        prov = Recording(aligned).provenance if aligned.exists() else None
+    except KinlogError:
+        prov = None
+    if prov is None or not prov.params:
+        return cls()
+    return build_params(cls, prov.params, "align", str(aligned))
+
+
 def _check_session_folder(sdir: Path) -> None:
     if not sdir.is_dir():
         raise InputError(f"{sdir}: session folder not found (give the folder that holds {RAW})")
@@ -178,8 +216,9 @@ def run_steps(
     rrd: bool = True,
     progress: Progress | None = None,
     tasks: Mapping[str, Callable[..., Any]] | None = None,
+    steps: list[Step] | None = None,
 ) -> SessionRun:
-    """Run clean -> align -> fuse -> report over ``session_dir``, skipping up-to-date steps.
+    """Walk the pipeline's steps (``build_steps``) over ``session_dir``, skipping up-to-date ones.
 
     Args:
         pipeline: the validated pipeline (``load_pipeline``).
@@ -187,7 +226,8 @@ def run_steps(
         force: redo every step even when up to date.
         rrd: write each stage's ``.rrd`` (a stage whose ``.rrd`` is missing is not up to date).
         progress: called as ``progress(step, event, detail)``.
-        tasks: step name -> task function, replacing the real ones (tests).
+        tasks: task name -> task function, replacing the real ones (tests).
+        steps: the steps to walk instead of ``build_steps(pipeline)``.
 
     Raises:
         InputError: the folder or its ``raw.mcap`` is missing; any KinlogError of a stage.
@@ -196,70 +236,73 @@ def run_steps(
     sdir = Path(session_dir)
     _check_session_folder(sdir)
     _check_calibration(pipeline)
-    table = dict(tasks) if tasks is not None else default_tasks()
-    hashes = _Hashes()
-    notify = progress or (lambda step, event, detail: None)
-    steps: list[StageRun] = []
-    upstream_ran = False
-
-    for stage, (inp_name, out_name) in STAGE_FILES.items():
-        inp, out = sdir / inp_name, sdir / out_name
-        # the .rrd is named after the output (clean.rrd, aligned.rrd, fused.rrd; DESIGN.md)
-        rrd_path = out.with_suffix(".rrd") if rrd else None
-        params = pipeline.stage_params(stage)
-        if stage == "clean" and _cross_view_enabled(params):
-            run_step = _run_two_pass_clean(pipeline, sdir, table, hashes, force, rrd_path, notify)
-            upstream_ran |= run_step.status == "ran"
-            steps.append(run_step)
-            continue
-        if force:
-            fresh, why = False, "forced"
-        else:
-            fresh, why = _stage_is_fresh(stage, inp, out, params, rrd_path, hashes)
-        if fresh:
-            steps.append(StageRun(stage, "skipped", why, 0.0, str(out)))
-            notify(stage, "skipped", why)
-            log.info("%s: %s skipped (%s)", sdir, stage, why)
-            continue
-        notify(stage, "start", why)
-        t0 = time.perf_counter()
-        summary = table[stage](inp, out, params, rrd_path=rrd_path, pipeline=pipeline.name)
-        dt = time.perf_counter() - t0
-        hashes.forget(out)
-        upstream_ran = True
-        steps.append(StageRun(stage, "ran", why, dt, str(out), _plain(summary)))
-        notify(stage, "ran", f"{dt:.2f} s")
-
-    record = _read_run_record(sdir)
-    report_json: str | None = None
-    if pipeline.report.enabled:
-        inputs = {n: hashes.get(sdir / n) for n in REPORT_INPUTS if (sdir / n).exists()}
-        options = canonical_json(asdict(pipeline.report))
-        if force:
-            fresh, why = False, "forced"
-        else:
-            fresh, why = _report_is_fresh(sdir, record, inputs, options, rrd, upstream_ran)
-        if fresh:
-            steps.append(StageRun("report", "skipped", why, 0.0, str(sdir / REPORT_JSON)))
-            notify("report", "skipped", why)
-        else:
-            notify("report", "start", why)
-            t0 = time.perf_counter()
-            summary = table["report"](sdir, pipeline.report, rrd=rrd, pipeline=pipeline.name)
-            dt = time.perf_counter() - t0
-            steps.append(StageRun("report", "ran", why, dt, str(sdir / REPORT_JSON), _plain(summary)))
-            notify("report", "ran", f"{dt:.2f} s")
-            record["report"] = {"inputs": inputs, "options": options, "rrd": rrd}
-        if (sdir / REPORT_JSON).exists():
-            report_json = str(sdir / REPORT_JSON)
-
+    walk = _Walk(sdir, dict(tasks) if tasks is not None else default_tasks(), pipeline.name, rrd, force,
+                 progress or (lambda step, event, detail: None), _read_run_record(sdir))
+    runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
+    report = sdir / REPORT_JSON
     run = SessionRun(
-        session_dir=str(sdir), session_id=_session_id(sdir), pipeline=pipeline.name,
-        stages=steps, seconds=time.perf_counter() - t_start, report_json=report_json,
+        session_dir=str(sdir), session_id=_session_id(sdir), pipeline=pipeline.name, stages=runs,
+        seconds=time.perf_counter() - t_start,
+        report_json=str(report) if pipeline.report.enabled and report.exists() else None,
     )
-    record.update({"pipeline": pipeline.name, "pipeline_file": pipeline.source, "last_run": run.to_json()})
-    atomic_write_text(sdir / RUN_RECORD, json.dumps(record, indent=2, sort_keys=True, default=str) + "\n")
+    walk.record.update({"pipeline": pipeline.name, "pipeline_file": pipeline.source, "last_run": run.to_json()})
+    atomic_write_text(sdir / RUN_RECORD, json.dumps(walk.record, indent=2, sort_keys=True, default=str) + "\n")
     return run
+
+
+@dataclass
+class _Walk:
+    """One run's walk over the steps: what it hashed, whether a step ran, the run record."""
+
+    sdir: Path
+    table: Mapping[str, Callable[..., Any]]
+    pipeline: str
+    rrd: bool
+    force: bool
+    notify: Progress
+    record: dict[str, Any]
+    hashes: _Hashes = field(default_factory=lambda: _Hashes())
+    ran: bool = False  # some step ran: a step without provenance (the report) is then stale
+
+    def run(self, step: Step) -> StageRun:
+        out = self.sdir / step.output
+        # the .rrd is named after the output (clean.rrd, aligned.rrd, fused.rrd; DESIGN.md)
+        rrd_path = out.with_suffix(".rrd") if self.rrd and step.rrd and step.has_provenance else None
+        fresh, why = (False, "forced") if self.force else self.freshness(step, rrd_path)
+        if fresh:
+            self.notify(step.name, "skipped", why)
+            log.info("%s: %s skipped (%s)", self.sdir, step.name, why)
+            return StageRun(step.name, "skipped", why, 0.0, str(out))
+        self.notify(step.name, "start", why)
+        t0 = time.perf_counter()
+        summary = self.call(step, rrd_path)
+        dt = time.perf_counter() - t0
+        self.hashes.forget(out)
+        self.ran = True
+        self.notify(step.name, "ran", f"{dt:.2f} s")
+        return StageRun(step.name, "ran", why, dt, str(out), _plain(summary))
+
+    def freshness(self, step: Step, rrd_path: Path | None) -> tuple[bool, str]:
+        if step.has_provenance:
+            return _step_is_fresh(step, self.sdir, rrd_path, self.hashes)
+        return _report_is_fresh(self.sdir, self.record, self.inputs(step), _options(step), self.rrd, self.ran)
+
+    def call(self, step: Step, rrd_path: Path | None) -> Any:
+        if not step.has_provenance:  # the report: the folder and its options; run.json keeps its inputs
+            summary = self.table[step.task](self.sdir, step.params, rrd=self.rrd, pipeline=self.pipeline)
+            self.record[step.name] = {"inputs": self.inputs(step), "options": _options(step), "rrd": self.rrd}
+            return summary
+        paths = {key: self.sdir / name for key, name in step.paths}
+        return self.table[step.task](self.sdir / step.inputs[0], self.sdir / step.output, step.params,
+                                     rrd_path=rrd_path, pipeline=self.pipeline, **paths)
+
+    def inputs(self, step: Step) -> dict[str, str]:
+        """name -> SHA-256 of the step's inputs that exist."""
+        return {n: self.hashes.get(self.sdir / n) for n in step.inputs if (self.sdir / n).exists()}
+
+
+def _options(step: Step) -> str:
+    return canonical_json(asdict(step.params) if dataclasses.is_dataclass(step.params) else step.params)
 
 
 def _check_calibration(pipeline: Pipeline) -> None:
@@ -277,59 +320,6 @@ def _check_calibration(pipeline: Pipeline) -> None:
     if ref not in (None, "auto") and other != {ref}:  # auto: the file's reference is used
         raise ParameterError(f"{path}: the calibration maps into {', '.join(sorted(other))}, but [align] reference "
                              f"is {ref!r}")
-
-
-def _cross_view_enabled(params: Any) -> bool:
-    """Whether the clean parameters ask for the cross-view pass (``[clean.cross_view] enabled``)."""
-    cv = getattr(params, "cross_view", None)
-    return bool(getattr(cv, "enabled", False))
-
-
-def _no_foxglove(params: Any) -> Any:
-    """The first-pass align writes no Foxglove channels (an intermediate file nobody views)."""
-    if dataclasses.is_dataclass(params) and any(f.name == "foxglove" for f in dataclasses.fields(params)):
-        return dataclasses.replace(params, foxglove=False)
-    return params
-
-
-def _run_two_pass_clean(pipeline: Pipeline, sdir: Path, table: Mapping[str, Callable[..., Any]], hashes: _Hashes,
-                        force: bool, rrd_path: Path | None, notify: Progress) -> StageRun:
-    """The clean step with the cross-view pass: clean -> align (first pass, ``CLEAN_PASS1`` and
-    ``ALIGNED_PASS1``, no .rrd) -> clean --cross-view (``clean.mcap``, recording the first-pass
-    aligned file as an input). Each sub-step is skipped when up to date; one StageRun."""
-    raw, clean1, aligned1 = sdir / RAW, sdir / CLEAN_PASS1, sdir / ALIGNED_PASS1
-    out = sdir / STAGE_FILES["clean"][1]
-    params = pipeline.stage_params("clean")
-    subs = [
-        ("clean", raw, clean1, params, None, {}),
-        ("align", clean1, aligned1, _no_foxglove(pipeline.stage_params("align")), None, {}),
-        ("clean", raw, out, params, rrd_path, {"cross_view_path": aligned1}),
-    ]
-    ran: list[str] = []
-    seconds = 0.0
-    summary: Any = {}
-    first_why = ""
-    for stage, inp, outp, prm, rrd_p, kw in subs:
-        fresh, why = (False, "forced") if force else _stage_is_fresh(stage, inp, outp, prm, rrd_p, hashes)
-        if fresh:
-            log.info("%s: %s -> %s skipped (%s)", sdir, stage, outp.name, why)
-            continue
-        if not ran:
-            first_why = f"{outp.name}: {why}"
-            notify("clean", "start", first_why)
-        t0 = time.perf_counter()
-        summary = table[stage](inp, outp, prm, rrd_path=rrd_p, pipeline=pipeline.name, **kw)
-        seconds += time.perf_counter() - t0
-        hashes.forget(outp)
-        ran.append(outp.name)
-    if not ran:
-        why = "inputs and parameters unchanged"
-        notify("clean", "skipped", why)
-        return StageRun("clean", "skipped", why, 0.0, str(out))
-    notify("clean", "ran", f"{seconds:.2f} s")
-    if ran[-1] != out.name:  # the first pass re-made identical files: clean.mcap was up to date
-        summary = {}
-    return StageRun("clean", "ran", f"{first_why} (ran {', '.join(ran)})", seconds, str(out), _plain(summary))
 
 
 # --- freshness -----------------------------------------------------------------------------
@@ -351,26 +341,29 @@ class _Hashes:
         self._cache.pop(path.resolve(), None)
 
 
-def _stage_is_fresh(stage: str, inp: Path, out: Path, params: Any, rrd_path: Path | None,
-                    hashes: _Hashes) -> tuple[bool, str]:
-    """(up to date?, why) for one stage, from its existing output's provenance."""
+def _step_is_fresh(step: Step, sdir: Path, rrd_path: Path | None, hashes: _Hashes) -> tuple[bool, str]:
+    """(up to date?, why) for one step, from its existing output's provenance: the same stage,
+    parameters and SHA-256 of every recorded input as now."""
+    out = sdir / step.output
     if not out.exists():
         return False, f"no {out.name} yet"
-    if not inp.exists():
-        return False, f"no {inp.name}"  # the task will raise the clear error
+    absent = [n for n in step.inputs if not (sdir / n).exists()]
+    if absent:
+        return False, f"no {absent[0]}"  # the task will raise the clear error
     try:
         prov = Recording(out).provenance
     except KinlogError as err:
         return False, f"existing {out.name} is unreadable ({err})"
-    if prov is None or prov.stage != stage:
-        return False, f"existing {out.name} has no {stage} provenance"
-    if canonical_json(prov.params) != params_json(params):
+    if prov is None or prov.stage != step.stage:
+        return False, f"existing {out.name} has no {step.stage} provenance"
+    if canonical_json(prov.params) != params_json(step.params):
         return False, "parameters changed"
     recorded = {i.get("name", ""): i for i in prov.inputs}
-    if inp.name not in recorded:
-        return False, f"{out.name} does not record {inp.name} as its input"
+    unrecorded = [n for n in step.inputs if n not in recorded]
+    if unrecorded:
+        return False, f"{out.name} does not record {unrecorded[0]} as its input"
     for name, entry in recorded.items():
-        path = inp if name == inp.name else _locate(entry, out.parent)
+        path = sdir / name if name in step.inputs else _locate(entry, out.parent)
         if path is None:
             return False, f"input {name} is gone"
         if hashes.get(path) != entry.get("sha256"):

@@ -1,18 +1,21 @@
 """The report of one session: the paper's Table I and II for the session's own data, truth
 metrics when the session has truth, and the leave-one-sensor-out error.
 
-``build_report(session_dir)`` reads the session's MCAP files, recomputes the paper's four
-settings in memory with the stage functions, and returns a ``Report``: the JSON-able dict
-(keys documented in docs/report.md) plus the time series the figures and ``report.rrd`` show.
+``build_report(session_dir)`` reads the session's MCAP files and measures them (it fuses only
+for the leave-one-sensor-out error); it returns a ``Report``: the JSON-able dict (keys
+documented in docs/report.md) plus the time series the figures and ``report.rrd`` show.
 
-The paper's settings (Section IV.B):
+The paper's settings (Section IV.B) are files the runner's baseline steps make
+(``kinlog.pipeline.steps``; names in ``kinlog.layout``), each with its provenance:
 
 - ``RO`` (remove outliers): each sensor's cleaned data = ``sensors.<s>.cleaned`` (clean.mcap);
-- ``AWF``: adaptive weighted fusion WITHOUT removing outliers: raw -> clean with
-  ``CleanParams.passthrough()`` (subject selection only) -> align with the session's own
-  calibrations (aligned.mcap) -> fuse ``awf-paper``;
-- ``RO+AF``: clean.mcap -> aligned.mcap -> fuse ``average``;
-- ``RO+AWF``: clean.mcap -> aligned.mcap -> fuse ``awf-paper``;
+- initial data = ``sensors.<s>.initial``: clean.initial.mcap (``CleanParams.passthrough()``:
+  subject selection only);
+- ``AWF``: adaptive weighted fusion WITHOUT removing outliers: clean.initial.mcap -> align with
+  the session's own calibrations and clocks (aligned.initial.mcap) -> fuse ``awf-paper``
+  (fused.awf.mcap);
+- ``RO+AF``: aligned.mcap -> fuse ``average`` (fused.ro-af.mcap);
+- ``RO+AWF``: aligned.mcap -> fuse ``awf-paper`` (fused.ro-awf.mcap);
 - ``kinlog``: the session's fused.mcap (kinlog's default pipeline, or whatever made it);
 - with truth, ``truth.series``: the true joints on the reference timeline, as a target.
 
@@ -21,15 +24,14 @@ series (``gait.strides``), and with a reference skeleton (``S/reference.mcap`` o
 ``build_report(reference=...)``) the ``reference`` section: alignment, joint RMSE/bias and the
 agreement (Bland-Altman, ICC(2,1)) per gait parameter for every method, sensor and the truth.
 
-What cannot be computed (a missing stage file, no truth, a bone whose joints are never
-valid, a stage not installed) becomes ``null`` with the reason in ``null_reasons`` and in the
+What cannot be computed (a missing stage or baseline file, no truth, a bone whose joints are
+never valid) becomes ``null`` with the reason in ``null_reasons`` and in the
 tables; nothing is reported as zero.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -41,6 +43,7 @@ import numpy as np
 from kinlog.errors import InputError, KinlogError
 from kinlog.io import Recording, read_calibrations, read_fused, read_raw, read_skeletons, read_truth, read_weights
 from kinlog.joints import JointSet
+from kinlog.layout import ALIGNED_INITIAL, BASELINES, CLEAN_INITIAL
 from kinlog.metrics import truth as tm
 from kinlog.metrics.bones import bone_lengths, bone_table, nanstd, table1_bones
 from kinlog.metrics.gait import GaitResult, gait, knee_flexion
@@ -56,7 +59,7 @@ REPORT_VERSION = 1
 FILES = {"raw": "raw.mcap", "clean": "clean.mcap", "aligned": "aligned.mcap", "fused": "fused.mcap"}
 METHODS = ("AWF", "RO+AF", "RO+AWF", "kinlog")
 # the paper's fuse method of each of its settings
-PAPER_FUSE = {"AWF": "awf-paper", "RO+AF": "average", "RO+AWF": "awf-paper"}
+PAPER_FUSE = {m: method for m, (_, method, _) in BASELINES.items()}
 UNUSABLE = "unusable"  # the reason text of the paper's '\' (> 1/3 of the samples are outliers)
 UNUSABLE_SHARE = 1.0 / 3.0
 
@@ -106,31 +109,20 @@ class _Nulls:
         self.reasons.setdefault(path, reason)
 
 
-# --- stage access (lazy: the report works, with reasons, while a stage is not installed) ---
+# --- parameters recorded in a file ---------------------------------------------------------
 
 
-class _Unavailable(KinlogError):
-    """A stage the report needs is not importable."""
-
-
-def _stage(module: str) -> Any:
-    try:
-        return importlib.import_module(module)
-    except ImportError as err:
-        raise _Unavailable(f"{module} is not available ({err})") from err
-
-
-def _params_from_provenance(path: Path, stage: str, cls_default: Callable[[], Any]) -> tuple[Any, str]:
-    """The stage parameters recorded in ``path``'s provenance, or the defaults (with a note)."""
-    from kinlog.pipeline.config import build_params, params_class
+def _fuse_params(path: Path) -> tuple[Any, str]:
+    """(the fuse parameters recorded in ``path``'s provenance, else the defaults; a note then)."""
+    from kinlog.stages.fuse.params import FuseParams, params_from_dict
 
     try:
         prov = Recording(path).provenance
         if prov is None or not prov.params:
-            return cls_default(), f"{path.name} records no {stage} parameters; defaults used"
-        return build_params(params_class(stage), prov.params, stage, str(path)), ""
+            return FuseParams(), f"{path.name} records no fuse parameters; defaults used"
+        return params_from_dict(dict(prov.params)), ""
     except KinlogError as err:
-        return cls_default(), f"{stage} parameters of {path.name} could not be rebuilt ({err}); defaults used"
+        return FuseParams(), f"fuse parameters of {path.name} could not be rebuilt ({err}); defaults used"
 
 
 # --- per-series metrics ------------------------------------------------------------------
@@ -294,6 +286,9 @@ class _Session:
     weights: FusionWeights | None = None
     session_id: str = ""
     pipeline: str = ""
+    initial: dict[str, Skeletons] | None = None  # clean.initial.mcap
+    aligned_initial: dict[str, Skeletons] | None = None  # aligned.initial.mcap (AWF's inputs)
+    baselines: dict[str, Skeletons] = field(default_factory=dict)  # RO+AF, ... -> fused series
 
 
 def _try(sess: _Session, name: str, fn: Callable[[], Any]) -> Any:
@@ -326,6 +321,7 @@ def _load(session_dir: Path) -> _Session:
         if got is not None:
             sess.fused, sess.fused_method, _ = got
         sess.weights = _try(sess, "fused.mcap /fused/weights", lambda: read_weights(paths["fused"]))
+    _load_baselines(sess)
     for k in ("fused", "aligned", "clean", "raw"):
         p = paths[k]
         if p.exists():
@@ -337,6 +333,28 @@ def _load(session_dir: Path) -> _Session:
                 sess.session_id = sess.session_id or prov.session_id
                 sess.pipeline = sess.pipeline or prov.pipeline
     return sess
+
+
+def _load_baselines(sess: _Session) -> None:
+    """The baseline steps' files (``kinlog.layout.BASELINE_FILES``); a missing one is listed as missing."""
+    for name, kind in ((CLEAN_INITIAL, "clean"), (ALIGNED_INITIAL, "aligned")):
+        p = sess.dir / name
+        if not p.exists():
+            sess.missing.append(f"{name}: file not found")
+            continue
+        got = _try(sess, name, lambda p=p, kind=kind: read_skeletons(p, kind))
+        if kind == "clean":
+            sess.initial = got
+        else:
+            sess.aligned_initial = got
+    for m, (name, _, _) in BASELINES.items():
+        p = sess.dir / name
+        if not p.exists():
+            sess.missing.append(f"{name}: file not found")
+            continue
+        got = _try(sess, name, lambda p=p: read_fused(p))
+        if got is not None:
+            sess.baselines[m] = got[0]
 
 
 def _reference(sess: _Session) -> str | None:
@@ -352,83 +370,44 @@ def _reference(sess: _Session) -> str | None:
     return names[0] if names else None
 
 
-# --- the paper's settings in memory ----------------------------------------------------------
+# --- the paper's settings, from their files ---------------------------------------------------
 
 
 def _fuse_fn(method_params: Any) -> Callable[[dict[str, Skeletons]], Skeletons]:
-    fuse_mod = _stage("kinlog.stages.fuse")
+    """A fusion of aligned sensors with ``method_params`` (for the leave-one-sensor-out error)."""
 
     def run(d: dict[str, Skeletons]) -> Skeletons:
-        return fuse_mod.fuse(d, method_params).fused
+        from kinlog.stages.fuse import fuse
+
+        return fuse(d, method_params).fused
 
     return run
 
 
-def _paper_params(method: str) -> Any:
-    fp = _stage("kinlog.stages.fuse").FuseParams
-    if method == "awf-paper":
-        return fp.paper() if hasattr(fp, "paper") else fp(method="awf-paper")
-    return fp(method=method)
-
-
-def _settings(sess: _Session, nulls: _Nulls) -> tuple[dict[str, Skeletons | None], dict[str, dict[str, Skeletons] | None], dict[str, Any], dict[str, Skeletons] | None]:
-    """(method -> fused series, method -> its aligned inputs, method -> fuse params, initial per sensor)."""
+def _settings(sess: _Session, nulls: _Nulls) -> tuple[dict[str, Skeletons | None], dict[str, dict[str, Skeletons] | None], dict[str, Any]]:
+    """(method -> fused series, method -> its aligned inputs, method -> fuse params), from the
+    session's fused files; a method whose file is missing or unreadable is null with the reason."""
     fused: dict[str, Skeletons | None] = dict.fromkeys(METHODS)
     inputs: dict[str, dict[str, Skeletons] | None] = dict.fromkeys(METHODS)
     params: dict[str, Any] = dict.fromkeys(METHODS)
-    initial: dict[str, Skeletons] | None = None
-    # per-sensor initial data: the subject only, nothing removed
-    if sess.raws is not None:
-        try:
-            clean_mod = _stage("kinlog.stages.clean")
-            res = clean_mod.clean_session(sess.raws, clean_mod.CleanParams.passthrough())
-            initial = {s: r.skeletons for s, r in res.items()}
-        except KinlogError as err:
-            sess.notes.append(f"initial data (passthrough clean) not computed: {err}")
-    # RO+AF, RO+AWF from the session's aligned data
-    for m in ("RO+AF", "RO+AWF"):
-        if sess.aligned is None:
-            nulls.null(f"methods.{m}", "aligned.mcap missing or unreadable")
+    aligned_of = {"AWF": sess.aligned_initial, "RO+AF": sess.aligned, "RO+AWF": sess.aligned}
+    for m, (name, _, aligned_name) in BASELINES.items():
+        if m not in sess.baselines:
+            nulls.null(f"methods.{m}", f"{name} missing or unreadable (the baseline step makes it from {aligned_name})")
             continue
-        try:
-            params[m] = _paper_params(PAPER_FUSE[m])
-            fused[m] = _fuse_fn(params[m])(sess.aligned)
-            inputs[m] = sess.aligned
-        except KinlogError as err:
-            nulls.null(f"methods.{m}", f"fusion failed: {err}")
-    # AWF: initial data aligned with the session's calibrations, fused without outlier removal
-    if initial is None:
-        nulls.null("methods.AWF", "initial data unavailable (raw.mcap missing or clean stage unavailable)")
-    elif sess.calibrations is None:
-        nulls.null("methods.AWF", "no calibrations (aligned.mcap missing or unreadable)")
-    else:
-        try:
-            align_mod = _stage("kinlog.stages.align")
-            ap, note = _params_from_provenance(sess.dir / FILES["aligned"], "align", align_mod.AlignParams)
-            if note:
-                sess.notes.append(note)
-            # the session's own calibrations in full (transforms and clocks): AWF differs from
-            # RO+AWF only in the outlier removal, and nothing is re-estimated from outlier-laden data
-            res = align_mod.align_session(initial, ap, calibrations=sess.calibrations, use_calibration_clocks=True)
-            params["AWF"] = _paper_params("awf-paper")
-            fused["AWF"] = _fuse_fn(params["AWF"])(res.aligned)
-            inputs["AWF"] = res.aligned
-        except KinlogError as err:
-            nulls.null("methods.AWF", f"align/fuse of the initial data failed: {err}")
+        fused[m], inputs[m] = sess.baselines[m], aligned_of[m]
+        params[m], note = _fuse_params(sess.dir / name)
+        if note:
+            sess.notes.append(note)
     # kinlog: the session's own fusion
     if sess.fused is None:
         nulls.null("methods.kinlog", "fused.mcap missing or unreadable")
     else:
-        fused["kinlog"] = sess.fused
-        inputs["kinlog"] = sess.aligned
-        try:
-            fuse_mod = _stage("kinlog.stages.fuse")
-            params["kinlog"], note = _params_from_provenance(sess.dir / FILES["fused"], "fuse", fuse_mod.FuseParams)
-            if note:
-                sess.notes.append(note)
-        except KinlogError as err:
-            sess.notes.append(f"kinlog fuse parameters unavailable: {err}")
-    return fused, inputs, params, initial
+        fused["kinlog"], inputs["kinlog"] = sess.fused, sess.aligned
+        params["kinlog"], note = _fuse_params(sess.dir / FILES["fused"])
+        if note:
+            sess.notes.append(note)
+    return fused, inputs, params
 
 
 # --- the report --------------------------------------------------------------------------------
@@ -456,7 +435,8 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
     any_sk = next(iter((sess.clean or sess.aligned or {}).values()), sess.fused)
     js = any_sk.joint_set if any_sk is not None else (next(iter(sess.raws.values())).joint_set if sess.raws else None)
     rep.joint_set = js
-    fused, inputs, params, initial = _settings(sess, nulls)
+    fused, inputs, params = _settings(sess, nulls)
+    initial = sess.initial
     sensor_names = list(sess.raws or sess.clean or sess.aligned or {})
     has_truth = sess.truth is not None
 
@@ -483,7 +463,7 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
                 initial[s], path, nulls, unusable_bones=unusable_b, cycle_strikes=common if s == ref else None)
         else:
             entry["initial"] = {"bone_length_std_m": None}
-            nulls.null(path, "initial data unavailable (raw.mcap missing or clean stage unavailable)")
+            nulls.null(path, f"initial data unavailable ({CLEAN_INITIAL} missing or unreadable)")
         path = f"sensors.{s}.cleaned"
         if cleaned is not None:
             c, rep.series[f"{s}/cleaned"], _ = series_metrics(cleaned, path, nulls, unusable_bones=unusable_b,

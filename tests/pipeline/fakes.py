@@ -73,6 +73,10 @@ def fake_align(inp, out, params, *, rrd_path=None, pipeline=""):
     return _write("align", inp, out, params, rrd_path, pipeline)
 
 
+def fake_realign(inp, out, params, *, calibrations_path, rrd_path=None, pipeline=""):
+    return _write("align", inp, out, params, rrd_path, pipeline, calibrations_path)
+
+
 def fake_fuse(inp, out, params, *, rrd_path=None, pipeline=""):
     return _write("fuse", inp, out, params, rrd_path, pipeline)
 
@@ -95,7 +99,7 @@ def fake_report(session_dir, options, *, rrd=True, pipeline=""):
     return {"methods": len(methods)}
 
 
-TASKS = {"clean": fake_clean, "align": fake_align, "fuse": fake_fuse, "report": fake_report}
+TASKS = {"clean": fake_clean, "align": fake_align, "fuse": fake_fuse, "report": fake_report, "realign": fake_realign}
 
 
 def make_session(folder: Path, seed: int, n: int = 20) -> Path:

@@ -23,14 +23,15 @@ _kinlog = run_main
 
 def test_run_then_rerun_says_skipped(tmp_path, monkeypatch, capsys, fake_tasks) -> None:
     pytest.importorskip("kinlog.stages.fuse.params")
+    # paper.toml: clean, align, fuse, the three baselines (via clean.initial, align.initial), report
     s = make_session(tmp_path / "s", seed=1)
     code, out, _ = _kinlog(monkeypatch, capsys, "run", str(REPO / "pipelines" / "paper.toml"), str(s))
-    assert code == 0 and "4 ran, 0 skipped" in out
+    assert code == 0 and "9 ran, 0 skipped" in out
     assert json.loads((s / "clean.mcap").exists() and (s / "run.json").read_text())["pipeline"] == "paper"
     code, out, _ = _kinlog(monkeypatch, capsys, "run", str(REPO / "pipelines" / "paper.toml"), str(s))
-    assert code == 0 and "0 ran, 4 skipped" in out and "inputs and parameters unchanged" in out
+    assert code == 0 and "0 ran, 9 skipped" in out and "inputs and parameters unchanged" in out
     code, out, _ = _kinlog(monkeypatch, capsys, "run", str(REPO / "pipelines" / "paper.toml"), str(s), "--force")
-    assert code == 0 and "4 ran, 0 skipped" in out and "forced" in out
+    assert code == 0 and "9 ran, 0 skipped" in out and "forced" in out
 
 
 def test_bad_pipeline_is_one_error_line(tmp_path, monkeypatch, capsys, fake_tasks) -> None:

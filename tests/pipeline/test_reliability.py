@@ -20,6 +20,7 @@ from kinlog.io import Recording, session_id_of
 from kinlog.pipeline.config import load_pipeline
 from kinlog.pipeline.lock import LOCK_FILE, session_lock
 from kinlog.pipeline.runner import run_session
+from kinlog.pipeline.steps import build_steps
 from tests.pipeline.cli import run_main
 from tests.pipeline.fakes import TASKS, make_session
 from tests.pipeline.sessions import copy_raw, simulated_session
@@ -66,7 +67,7 @@ def test_second_run_on_a_locked_session_refuses(tmp_path, monkeypatch, capsys):
     # the holder is dead (SIGKILL: it never cleaned up): its lock is taken over
     assert (s / LOCK_FILE).read_text().split()[0] == str(holder.pid)
     run = run_session(load_pipeline(PIPELINES["paper"]), s, tasks=TASKS)
-    assert run.ran == ["clean", "align", "fuse", "report"]
+    assert run.ran == [st.name for st in build_steps(load_pipeline(PIPELINES["paper"]))]
     assert (s / LOCK_FILE).read_text().split()[0] == str(os.getpid())
 
 
@@ -176,7 +177,7 @@ def test_raw_written_by_another_tool_runs_through_every_pipeline(template, tmp_p
         _write_foreign_raw(template / "raw.mcap", s / "raw.mcap", provenance)
         sid = session_id_of(None, s / "raw.mcap")
         run = run_session(load_pipeline(path), s, rrd=False)
-        assert run.ran == ["clean", "align", "fuse", "report"] and run.session_id == sid
+        assert run.ran == [st.name for st in build_steps(load_pipeline(path))] and run.session_id == sid
         ids = {f: Recording(s / f).provenance.session_id for f in STAGE_FILES}
         assert set(ids.values()) == {sid}, ids
         again = run_session(load_pipeline(path), s, rrd=False)  # and the files are up to date

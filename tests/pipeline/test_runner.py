@@ -130,15 +130,15 @@ def test_cross_view_clean_is_two_passes_then_skipped(tmp_path: Path) -> None:
     sdir = make_session(tmp_path / "s", seed=7)
     pl = dataclasses.replace(_pipeline(), clean=_CleanWithCrossView())
     run = run_session(pl, sdir, tasks=TASKS)
-    assert _status(run) == dict.fromkeys(STEPS, "ran")
-    assert "ran clean.pass1.mcap, aligned.pass1.mcap, clean.mcap" in run.step("clean").reason
+    two_pass = ["clean.pass1", "align.pass1", *STEPS]  # three ordinary steps (issue 13)
+    assert [s.stage for s in run.stages] == two_pass and _status(run) == dict.fromkeys(two_pass, "ran")
     names = [i["name"] for i in Recording(sdir / "clean.mcap").provenance.inputs]
     assert names == ["raw.mcap", "aligned.pass1.mcap"]
     assert Recording(sdir / "aligned.pass1.mcap").provenance.inputs[0]["name"] == "clean.pass1.mcap"
     again = run_session(pl, sdir, tasks=TASKS)
-    assert _status(again) == dict.fromkeys(STEPS, "skipped")
+    assert _status(again) == dict.fromkeys(two_pass, "skipped")
     # a changed first pass (its align) re-makes the cross-view clean and everything after it
     pl2 = dataclasses.replace(pl, align=FakeParams(k=5))
     third = run_session(pl2, sdir, tasks=TASKS)
-    assert _status(third) == dict.fromkeys(STEPS, "ran")
-    assert "ran aligned.pass1.mcap, clean.mcap" in third.step("clean").reason
+    assert _status(third) == {**dict.fromkeys(two_pass, "ran"), "clean.pass1": "skipped"}
+    assert third.step("clean").reason == "aligned.pass1.mcap changed"

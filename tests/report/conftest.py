@@ -75,6 +75,15 @@ def make_truth_and_raws(seed: int = 0, duration_s: float = 8.0, n_sensors: int =
 
 def write_session(folder: Path, seed: int = 0, *, truth: bool = True, stages: tuple[str, ...] = ("clean", "align", "fuse"),
                   n_sensors: int = 3) -> Path:
+    """A session with the given stage files and the report's baseline files made from them."""
+    from kinlog.pipeline.runner import run_baselines
+
+    _write_stages(folder, seed, truth=truth, stages=stages, n_sensors=n_sensors)
+    run_baselines(folder)
+    return folder
+
+
+def _write_stages(folder: Path, seed: int, *, truth: bool, stages: tuple[str, ...], n_sensors: int) -> Path:
     clean_mod = pytest.importorskip("kinlog.stages.clean")
     align_mod = pytest.importorskip("kinlog.stages.align")
     fuse_mod = pytest.importorskip("kinlog.stages.fuse")
