@@ -59,7 +59,7 @@ def shrink(src: Path, dst: Path, width: int) -> None:
 
 
 def demo_session(tmp: Path) -> Path:
-    from kinlog.report.demo import run_demo
+    from kinlog.pipeline.demo import run_demo
 
     return run_demo(tmp / "demo").session_dir
 

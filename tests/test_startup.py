@@ -35,7 +35,7 @@ def test_probe_sees_a_heavy_import() -> None:
 
 
 def test_cli_with_all_commands_imports_nothing_heavy() -> None:
-    code = "import kinlog.cli.main as m\nm._load()\nassert len(m.app.registered_commands) >= len(m.COMMAND_MODULES)"
+    code = "import kinlog.cli.main as m\nm._load()\nassert len(m.app.registered_commands) >= len(m.command_modules())"
     assert _loaded_after(code) == []
 
 

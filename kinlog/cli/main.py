@@ -3,30 +3,25 @@ calls one library function; errors from kinlog become one ``error: ...`` line an
 
 from __future__ import annotations
 
-import importlib
 import logging
 import sys
+from types import ModuleType
 
 import typer
 
 from kinlog.cli import interrupt
 from kinlog.errors import KinlogError
 
-# Each module defines ``register(app)``; order is the order of ``kinlog --help``.
-COMMAND_MODULES = (
-    "kinlog.cli.info",
-    "kinlog.cli.simulate",
-    "kinlog.cli.importers",
-    "kinlog.cli.merge",
-    "kinlog.cli.capture",
-    "kinlog.cli.clean",
-    "kinlog.cli.align",
-    "kinlog.cli.fuse",
-    "kinlog.cli.report",
-    "kinlog.cli.run",
-    "kinlog.cli.export",
-    "kinlog.cli.calibrate",
-)
+
+
+def command_modules() -> tuple[ModuleType, ...]:
+    """The command modules, each defining ``register(app)``; the order is that of ``kinlog --help``.
+    Imported here, not by name strings, so the import contract (pyproject.toml) sees them; each
+    imports its heavy modules where its command runs."""
+    from kinlog.cli import align, calibrate, capture, clean, export, fuse, importers, info, merge, report, run, simulate
+
+    return (info, simulate, importers, merge, capture, clean, align, fuse, report, run, export, calibrate)
+
 
 app = typer.Typer(
     name="kinlog",
@@ -43,8 +38,8 @@ def _root() -> None:
 
 
 def _load() -> None:
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(app)
+    for module in command_modules():
+        module.register(app)
 
 
 def main() -> None:

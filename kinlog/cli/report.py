@@ -75,7 +75,7 @@ def demo(
     out: Path | None = typer.Option(None, "--out", help="output folder (new or empty); default ./kinlog-demo-<time>"),
 ) -> None:
     """Run the default pipeline on the shipped demo recording and show the report."""
-    from kinlog.report.demo import run_demo
+    from kinlog.pipeline.demo import run_demo
 
     con = Console(soft_wrap=True)  # the printed commands must not wrap: they are pasted
     con.print("running the default pipeline on the shipped demo recording ...")

@@ -431,112 +431,31 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
     sess = _load(sdir)
     nulls = _Nulls()
     rep = Report(data={}, session_id=sess.session_id, session_dir=sdir, weights=sess.weights)
-    ref = _reference(sess)
     any_sk = next(iter((sess.clean or sess.aligned or {}).values()), sess.fused)
     js = any_sk.joint_set if any_sk is not None else (next(iter(sess.raws.values())).joint_set if sess.raws else None)
     rep.joint_set = js
     fused, inputs, params = _settings(sess, nulls)
-    initial = sess.initial
-    sensor_names = list(sess.raws or sess.clean or sess.aligned or {})
-    has_truth = sess.truth is not None
-
     # the knee periodicity of every series on the reference clock (methods, truth, the reference
     # sensor) is scored on the same strides: those of the kinlog fusion, else RO+AF
-    common = _common_strikes(fused)
-    # -- sensors: initial and cleaned (RO)
-    sensors: dict[str, Any] = {}
-    reported: dict[str, np.ndarray] = {}
+    ctx = _Ctx(sess, nulls, rep, _reference(sess), _common_strikes(fused))
+    sensor_names = list(sess.raws or sess.clean or sess.aligned or {})
     counts = _clean_counts(sdir / FILES["clean"]) if sess.clean is not None else {}
     cv_rules = _cross_view_rules(sdir / FILES["clean"]) if sess.clean is not None else {}
-    for s in sensor_names:
-        entry: dict[str, Any] = {}
-        unusable_b: set[str] = set()
-        cleaned = (sess.clean or {}).get(s)
-        init_s = (initial or {}).get(s)
-        if cleaned is not None:
-            reported[s] = reported_mask(cleaned, init_s)
-            share, unusable, why_nan = outlier_shares(cleaned, reported[s], counts.get(s))
-            unusable_b = _unusable_bones(cleaned.joint_set, unusable)
-        path = f"sensors.{s}.initial"
-        if initial is not None and s in initial:
-            entry["initial"], rep.series[f"{s}/initial"], _ = series_metrics(
-                initial[s], path, nulls, unusable_bones=unusable_b, cycle_strikes=common if s == ref else None)
-        else:
-            entry["initial"] = {"bone_length_std_m": None}
-            nulls.null(path, f"initial data unavailable ({CLEAN_INITIAL} missing or unreadable)")
-        path = f"sensors.{s}.cleaned"
-        if cleaned is not None:
-            c, rep.series[f"{s}/cleaned"], _ = series_metrics(cleaned, path, nulls, unusable_bones=unusable_b,
-                                                               cycle_strikes=common if s == ref else None)
-            c["outlier_share"] = {n: nulls.val(v, f"{path}.outlier_share.{n}", why_nan.get(j, "joint never reported"))
-                                  for j, (n, v) in enumerate(zip(cleaned.joint_set.joints, share, strict=True))}
-            c["unusable_joints"] = [n for n, u in zip(cleaned.joint_set.joints, unusable, strict=True) if u]
-            # which cross-view rule decided how many samples, and its calls (docs/clean.md)
-            got = cv_rules.get(s, {})
-            c["cross_view_rules"] = {r: {k: (int(got[r][k]) if r in got else nulls.val(
-                None, f"{path}.cross_view_rules.{r}.{k}", "no cross-view pass in clean.mcap")) for k in ("decided", "calls")}
-                for r in CROSS_VIEW_RULES}
-            if has_truth:
-                c["joint_rmse_m"] = _rmse_vs_truth(sess.truth, cleaned, s, s, f"{path}.joint_rmse_m", nulls,
-                                                   mirrored=_mirrored_frames(sess.truth, cleaned))
-            entry["cleaned"] = c
-        else:
-            entry["cleaned"] = {"bone_length_std_m": None, "outlier_share": None, "coverage": None}
-            if has_truth:
-                entry["cleaned"]["joint_rmse_m"] = None
-            nulls.null(path, "clean.mcap missing or unreadable")
-        sensors[s] = entry
-
-    # -- methods (periodicity on the common strides: it then measures the knee angle, not how
-    # well each series' own feet gave its heel strikes)
-    methods: dict[str, Any] = {}
-    for m in METHODS:
-        path = f"methods.{m}"
-        sk = fused[m]
-        if sk is None:
-            methods[m] = {k: None for k in ("bone_length_std_m", "knee_angle_std_deg", "step_width_std_m",
-                                             "coverage", "loo_rmse_m")}
-            if has_truth:
-                methods[m]["joint_rmse_m"] = None
-            continue
-        out, rep.series[m], _ = series_metrics(sk, path, nulls, cycle_strikes=common)
-        out["fuse_method"] = sess.fused_method if m == "kinlog" else PAPER_FUSE[m]
-        if has_truth and ref is not None:
-            out["joint_rmse_m"] = _rmse_vs_truth(sess.truth, sk, ref, ref, f"{path}.joint_rmse_m", nulls)
-        out["loo_rmse_m"], out["loo_per_sensor_m"] = _loo(m, inputs[m], sess.aligned, params[m], path, nulls)
-        methods[m] = out
-
+    reported: dict[str, np.ndarray] = {}
+    sensors = {s: _sensor_entry(ctx, s, counts.get(s), cv_rules.get(s, {}), reported) for s in sensor_names}
+    methods = {m: _method_entry(ctx, m, fused[m], inputs[m], params[m]) for m in METHODS}
     data: dict[str, Any] = {
         "report_version": REPORT_VERSION,
-        "session": {
-            "id": sess.session_id, "dir": sdir.resolve().name, "pipeline": pipeline or sess.pipeline,
-            "reference": ref, "sensors": sensor_names, "joint_set": js.name if js else None,
-            "has_truth": has_truth,
-            "files": {k: (sdir / v).exists() for k, v in FILES.items()},
-            "n_frames": int(sess.fused.n_frames) if sess.fused is not None else None,
-            "duration_s": (float(sess.fused.t_ns[-1] - sess.fused.t_ns[0]) / 1e9
-                           if sess.fused is not None and sess.fused.n_frames > 1 else None),
-            "table1_bones": table1_bones(js) if js else [],
-        },
+        "session": _session_json(sess, pipeline, ctx.ref, sensor_names, js),
         "missing": sess.missing,
         "notes": sess.notes,
         "sensors": sensors,
         "methods": methods,
     }
     truth_sk = None
-    if has_truth:
-        data["truth"] = _truth_section(sess, ref, nulls, reported)
-        timeline = sess.fused if sess.fused is not None else next(
-            (sk for sk in (sess.aligned or {}).values()), None)
-        if ref is not None and timeline is not None and ref in sess.truth.poses:
-            # the truth itself as a series on the reference timeline: the gait values to aim at
-            tsk = Skeletons.from_positions("truth", timeline.t_ns,
-                                           tm.truth_in_frame(sess.truth, ref, timeline.t_ns), ref, timeline.joint_set)
-            data["truth"]["series"], rep.series["truth"], _ = series_metrics(tsk, "truth.series", nulls,
-                                                                             cycle_strikes=common)
-            truth_sk = tsk
-        else:
-            nulls.null("truth.series", "needs the reference timeline (fused.mcap or aligned.mcap)")
+    if ctx.has_truth:
+        data["truth"] = _truth_section(sess, ctx.ref, nulls, reported)
+        truth_sk = _truth_series(ctx, data["truth"])
     if reference is None:
         reference = _try(sess, REFERENCE_FILE, lambda: load_reference(sdir))
     add_reference(data, rep.extra, reference, fused, sess.aligned, truth_sk, nulls, reference_options)
@@ -544,6 +463,112 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
     data["null_reasons"] = dict(sorted(nulls.reasons.items()))
     rep.data = data
     return rep
+
+
+@dataclass
+class _Ctx:
+    """What every section of one report shares."""
+
+    sess: _Session
+    nulls: _Nulls
+    rep: Report
+    ref: str | None
+    common: dict[str, np.ndarray] | None  # common heel strikes (``_common_strikes``)
+
+    @property
+    def has_truth(self) -> bool:
+        return self.sess.truth is not None
+
+
+def _session_json(sess: _Session, pipeline: str, ref: str | None, sensor_names: list[str],
+                  js: JointSet | None) -> dict[str, Any]:
+    return {
+        "id": sess.session_id, "dir": sess.dir.resolve().name, "pipeline": pipeline or sess.pipeline,
+        "reference": ref, "sensors": sensor_names, "joint_set": js.name if js else None,
+        "has_truth": sess.truth is not None,
+        "files": {k: (sess.dir / v).exists() for k, v in FILES.items()},
+        "n_frames": int(sess.fused.n_frames) if sess.fused is not None else None,
+        "duration_s": (float(sess.fused.t_ns[-1] - sess.fused.t_ns[0]) / 1e9
+                       if sess.fused is not None and sess.fused.n_frames > 1 else None),
+        "table1_bones": table1_bones(js) if js else [],
+    }
+
+
+def _sensor_entry(ctx: _Ctx, s: str, counts: Mapping[str, Mapping[str, int]] | None,
+                  cv_rules: Mapping[str, Mapping[str, int]], reported: dict[str, np.ndarray]) -> dict[str, Any]:
+    """``sensors.<s>``: its initial data and its cleaned data (RO); fills ``reported[s]``."""
+    sess, nulls = ctx.sess, ctx.nulls
+    entry: dict[str, Any] = {}
+    unusable_b: set[str] = set()
+    cleaned = (sess.clean or {}).get(s)
+    initial = (sess.initial or {}).get(s)
+    strikes = ctx.common if s == ctx.ref else None
+    if cleaned is not None:
+        reported[s] = reported_mask(cleaned, initial)
+        share, unusable, why_nan = outlier_shares(cleaned, reported[s], counts)
+        unusable_b = _unusable_bones(cleaned.joint_set, unusable)
+    path = f"sensors.{s}.initial"
+    if initial is not None:
+        entry["initial"], ctx.rep.series[f"{s}/initial"], _ = series_metrics(
+            initial, path, nulls, unusable_bones=unusable_b, cycle_strikes=strikes)
+    else:
+        entry["initial"] = {"bone_length_std_m": None}
+        nulls.null(path, f"initial data unavailable ({CLEAN_INITIAL} missing or unreadable)")
+    path = f"sensors.{s}.cleaned"
+    if cleaned is None:
+        entry["cleaned"] = {"bone_length_std_m": None, "outlier_share": None, "coverage": None}
+        if ctx.has_truth:
+            entry["cleaned"]["joint_rmse_m"] = None
+        nulls.null(path, "clean.mcap missing or unreadable")
+        return entry
+    c, ctx.rep.series[f"{s}/cleaned"], _ = series_metrics(cleaned, path, nulls, unusable_bones=unusable_b,
+                                                           cycle_strikes=strikes)
+    c["outlier_share"] = {n: nulls.val(v, f"{path}.outlier_share.{n}", why_nan.get(j, "joint never reported"))
+                          for j, (n, v) in enumerate(zip(cleaned.joint_set.joints, share, strict=True))}
+    c["unusable_joints"] = [n for n, u in zip(cleaned.joint_set.joints, unusable, strict=True) if u]
+    # which cross-view rule decided how many samples, and its calls (docs/clean.md)
+    c["cross_view_rules"] = {r: {k: (int(cv_rules[r][k]) if r in cv_rules else nulls.val(
+        None, f"{path}.cross_view_rules.{r}.{k}", "no cross-view pass in clean.mcap")) for k in ("decided", "calls")}
+        for r in CROSS_VIEW_RULES}
+    if ctx.has_truth:
+        c["joint_rmse_m"] = _rmse_vs_truth(sess.truth, cleaned, s, s, f"{path}.joint_rmse_m", nulls,
+                                           mirrored=_mirrored_frames(sess.truth, cleaned))
+    entry["cleaned"] = c
+    return entry
+
+
+def _method_entry(ctx: _Ctx, m: str, sk: Skeletons | None, inputs: Mapping[str, Skeletons] | None,
+                  params: Any) -> dict[str, Any]:
+    """``methods.<m>`` (periodicity on the common strides: it then measures the knee angle, not
+    how well each series' own feet gave its heel strikes)."""
+    path = f"methods.{m}"
+    if sk is None:
+        out: dict[str, Any] = {k: None for k in ("bone_length_std_m", "knee_angle_std_deg", "step_width_std_m",
+                                                  "coverage", "loo_rmse_m")}
+        if ctx.has_truth:
+            out["joint_rmse_m"] = None
+        return out
+    out, ctx.rep.series[m], _ = series_metrics(sk, path, ctx.nulls, cycle_strikes=ctx.common)
+    out["fuse_method"] = ctx.sess.fused_method if m == "kinlog" else PAPER_FUSE[m]
+    if ctx.has_truth and ctx.ref is not None:
+        out["joint_rmse_m"] = _rmse_vs_truth(ctx.sess.truth, sk, ctx.ref, ctx.ref, f"{path}.joint_rmse_m", ctx.nulls)
+    out["loo_rmse_m"], out["loo_per_sensor_m"] = _loo(m, inputs, ctx.sess.aligned, params, path, ctx.nulls)
+    return out
+
+
+def _truth_series(ctx: _Ctx, section: dict[str, Any]) -> Skeletons | None:
+    """The truth itself as a series on the reference timeline (``truth.series``): the gait values to aim at."""
+    sess, ref = ctx.sess, ctx.ref
+    assert sess.truth is not None
+    timeline = sess.fused if sess.fused is not None else next((sk for sk in (sess.aligned or {}).values()), None)
+    if ref is None or timeline is None or ref not in sess.truth.poses:
+        ctx.nulls.null("truth.series", "needs the reference timeline (fused.mcap or aligned.mcap)")
+        return None
+    tsk = Skeletons.from_positions("truth", timeline.t_ns, tm.truth_in_frame(sess.truth, ref, timeline.t_ns), ref,
+                                   timeline.joint_set)
+    section["series"], ctx.rep.series["truth"], _ = series_metrics(tsk, "truth.series", ctx.nulls,
+                                                                   cycle_strikes=ctx.common)
+    return tsk
 
 
 def _mirrored_frames(truth: Truth, sk: Skeletons) -> np.ndarray | None:

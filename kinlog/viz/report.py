@@ -15,14 +15,18 @@ display names keep the method names.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import rerun.blueprint as rrb
 
-from kinlog.report.build import METHODS, Report
 from kinlog.viz.rr import FUSED_COLOR, TIMELINE, TRUTH_COLOR, RrdOut, sensor_color
 from kinlog.viz.session import SessionInfo, session_in_folder
 
+if TYPE_CHECKING:  # the report hands its data in; viz and report do not import each other
+    from kinlog.report.build import Report
+
+# the report's methods (kinlog.report.build.METHODS), in its order, and their colours
 _METHOD_COLORS = {"AWF": (214, 39, 40, 255), "RO+AF": (255, 127, 14, 255), "RO+AWF": (31, 119, 180, 255),
                   "kinlog": FUSED_COLOR}  # the fused skeleton's colour: truth keeps the green
 _INITIAL_COLOR = (127, 127, 127, 255)
@@ -39,7 +43,7 @@ def write_report_rrd(rep: Report, path: str | Path, session: SessionInfo | None 
     series = []
     if ref and f"{ref}/initial" in rep.series:
         series.append((f"initial_{ref}", f"{ref} initial", rep.series[f"{ref}/initial"], _INITIAL_COLOR))
-    series += [(slug(m), m, rep.series[m], _METHOD_COLORS[m]) for m in METHODS if m in rep.series]
+    series += [(slug(m), m, rep.series[m], _METHOD_COLORS[m]) for m in _METHOD_COLORS if m in rep.series]
     if "truth" in rep.series:
         series.append(("truth", "truth", rep.series["truth"], TRUTH_COLOR))
     if session is None:

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 import kinlog.cli.report as cli
 from kinlog.errors import InputError, OutputError
-from kinlog.report import demo
+from kinlog.pipeline import demo
 from kinlog.viz.blueprint import has_display, session_rrds, view_command
 from tests.conftest import command_app
 

@@ -9,6 +9,6 @@ import pytest
 
 @pytest.fixture(scope="session")
 def session(tmp_path_factory) -> Path:
-    from kinlog.report.demo import run_demo
+    from kinlog.pipeline.demo import run_demo
 
     return run_demo(tmp_path_factory.mktemp("demo") / "s").session_dir
