@@ -136,7 +136,10 @@ def bare_write(path: Path) -> float:
 
 
 def bench_stages(pipeline, session: Path) -> list[dict]:
-    from kinlog.pipeline.runner import STAGE_FILES, default_tasks, run_report
+    from kinlog.pipeline.runner import default_tasks, run_baselines, run_report
+
+    STAGE_FILES = {"clean": ("raw.mcap", "clean.mcap"), "align": ("clean.mcap", "aligned.mcap"),  # noqa: N806
+                   "fuse": ("aligned.mcap", "fused.mcap")}  # one pass each (the runner's steps: kinlog.pipeline.steps)
 
     tasks = default_tasks()
     clear_outputs(session)
@@ -160,8 +163,9 @@ def bench_stages(pipeline, session: Path) -> list[dict]:
                      "target": f"<= {STAGE_TARGET:g}x bare", "ok": ratio <= STAGE_TARGET,
                      "note": f"with rrd {with_rrd:.2f} s; bare read {r_s * 1e3:.0f} ms + write {w_s * 1e3:.0f} ms"})
     t0 = time.perf_counter()
+    run_baselines(session)  # the paper's baselines (fused.awf/ro-af/ro-awf.mcap): the report reads them
     run_report(session, pipeline.report, rrd=True, pipeline=pipeline.name)
-    rows.append({"bench": "pipeline", "case": "report (figures, rrd)", "seconds": time.perf_counter() - t0,
+    rows.append({"bench": "pipeline", "case": "report (baselines, figures, rrd)", "seconds": time.perf_counter() - t0,
                  "target": "-", "ok": None})
     return rows
 

@@ -26,7 +26,7 @@ from typing import Any
 from kinlog.errors import InputError, KinlogError, ParameterError
 from kinlog.io import Recording, session_id_of, sha256_file
 from kinlog.io.atomic import atomic_write_text, remove_stale_temporaries
-from kinlog.pipeline.config import Pipeline, canonical_json, params_json
+from kinlog.pipeline.config import Pipeline, build_params, canonical_json, params_class, params_json
 from kinlog.pipeline.lock import session_lock
 from kinlog.pipeline.preflight import preflight
 from kinlog.layout import ALIGNED, BASELINE_FILES, CLEAN, FUSED, RAW, REFERENCE, REPORT_JSON
@@ -175,8 +175,6 @@ def run_baselines(session_dir: str | Path, *, force: bool = False,
 
     Raises InputError when ``session_dir`` is not a folder; any KinlogError of a stage.
     """
-    from kinlog.pipeline.config import params_class
-
     sdir = Path(session_dir)
     if not sdir.is_dir():
         raise InputError(f"{sdir}: not a session folder")
@@ -188,9 +186,8 @@ def run_baselines(session_dir: str | Path, *, force: bool = False,
 
 
 def _recorded_align_params(aligned: Path) -> Any:
-    """The align parameters ``aligned`` records (the defaults when it is missing or records none)."""
-    from kinlog.pipeline.config import build_params, params_class
-
+    """The align parameters ``aligned`` records (the defaults when it is missing, records none or
+    records ones this version cannot rebuild)."""
     cls = params_class("align")
     try:
         prov = Recording(aligned).provenance if aligned.exists() else None
@@ -198,7 +195,11 @@ def _recorded_align_params(aligned: Path) -> Any:
         prov = None
     if prov is None or not prov.params:
         return cls()
-    return build_params(cls, prov.params, "align", str(aligned))
+    try:
+        return build_params(cls, prov.params, "align", str(aligned))
+    except KinlogError as err:  # parameters of another kinlog version
+        log.warning("%s: align parameters not rebuilt (%s); the AWF baseline uses the defaults", aligned, err)
+        return cls()
 
 
 def _check_session_folder(sdir: Path) -> None:

@@ -52,12 +52,8 @@ def run_align(clean_path: str | Path, out_path: str | Path, params: AlignParams 
     summary = dict(res.summary)
     if calibration_path is not None:
         summary["calibration_file"] = str(calibration_path)
-    t0 = int(res.aligned[res.reference].t_ns[0])
     with McapOut(out_path, provenance) as out:
-        for sk in res.aligned.values():
-            out.write_skeletons("aligned", sk)
-        for cal in res.calibrations.values():
-            out.write_calibration(cal, t0)
+        write_aligned_channels(out, res)
         if truth is not None:
             out.write_truth(truth)
         if params.foxglove:
@@ -72,6 +68,16 @@ def run_align(clean_path: str | Path, out_path: str | Path, params: AlignParams 
 
         log_align(rrd_path, session_id, res, session_info(out_path, pipeline=pipeline))
     return summary
+
+
+def write_aligned_channels(out: McapOut, res: AlignResult) -> None:
+    """``/aligned/<sensor>/body`` of every sensor and ``/calibration/<sensor>`` (stamped at the
+    reference's first frame) into an open output."""
+    t0 = int(res.aligned[res.reference].t_ns[0])
+    for sk in res.aligned.values():
+        out.write_skeletons("aligned", sk)
+    for cal in res.calibrations.values():
+        out.write_calibration(cal, t0)
 
 
 def _foxglove(out: McapOut, res: AlignResult, clean_path: str | Path) -> str:

@@ -14,6 +14,7 @@ from typing import Any
 
 from kinlog.io import McapOut, Provenance, Recording, input_record, read_calibrations, read_skeletons, session_id_of
 from kinlog.stages.align import AlignParams, align_session
+from kinlog.tasks.align import write_aligned_channels
 
 
 def run_realign(clean_path: str | Path, out_path: str | Path, params: AlignParams | None = None, *,
@@ -40,11 +41,7 @@ def run_realign(clean_path: str | Path, out_path: str | Path, params: AlignParam
     provenance = Provenance("align", session_id, params=dataclasses.asdict(params), pipeline=pipeline,
                             inputs=inputs, resolved={"reference": res.reference, "calibrations": "given"})
     summary = dict(res.summary)
-    t0 = int(res.aligned[res.reference].t_ns[0])
     with McapOut(out_path, provenance) as out:
-        for sk in res.aligned.values():
-            out.write_skeletons("aligned", sk)
-        for cal in res.calibrations.values():
-            out.write_calibration(cal, t0)
+        write_aligned_channels(out, res)
         out.add_summary("align", summary)
     return summary

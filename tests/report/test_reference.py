@@ -62,6 +62,9 @@ def _write_session(folder: Path, seed: int, seconds: float, gait: str = "normal"
                                                    (input_record(al_p, "align"),))) as out:
         out.write_fused(fr.fused, fr.method, fr.n_sensors)
         out.write_weights(fr.weights)
+    from kinlog.pipeline.runner import run_baselines
+
+    run_baselines(folder)  # the paper's baselines as files, which the report reads
     return res, al.reference, fr.fused
 
 
