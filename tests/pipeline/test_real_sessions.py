@@ -14,6 +14,7 @@ pytest.importorskip("kinlog.tasks.fuse", reason="the fuse task has not landed")
 pytest.importorskip("kinlog.adapters.simulate", reason="the simulator has not landed")
 
 from kinlog.pipeline import load_pipeline, run_batch, run_session  # noqa: E402
+from kinlog.pipeline.steps import build_steps  # noqa: E402
 from tests.pipeline.sessions import simulated_session  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -62,14 +63,15 @@ def test_incremental_rerun_with_the_real_stages(raw_archive: Path, tmp_path: Pat
     s = _copy(raw_archive / "subject1", tmp_path / "s")
     pl = _pipeline()
     first = run_session(pl, s, rrd=False)
-    assert first.ran == ["clean", "align", "fuse", "report"]
+    assert first.ran == [st.name for st in build_steps(pl)]
     rep = json.loads((s / "report.json").read_text())
     assert {"RO+AF", "RO+AWF", "kinlog"} <= set(rep["methods"])
     again = run_session(pl, s, rrd=False)
     assert again.ran == [] and again.step("fuse").reason == "inputs and parameters unchanged"
     # the paper pipeline shares nothing with the default's parameters: every stage reruns
     paper = run_session(_pipeline("paper"), s, rrd=False)
-    assert paper.ran == ["clean", "align", "fuse", "report"]
+    # ... but the passthrough clean of the initial data, which is the same in both
+    assert paper.ran == [st.name for st in build_steps(_pipeline("paper")) if st.name != "clean.initial"]
     assert paper.step("clean").reason == "parameters changed"
 
 

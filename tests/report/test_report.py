@@ -218,6 +218,9 @@ def test_report_on_real_ntu_session_without_truth(tmp_path):
     d = tmp_path / "ntu"
     import_ntu(files, d / "raw.mcap")
     run_clean(d / "raw.mcap", d / "clean.mcap")
+    from kinlog.pipeline.runner import run_baselines
+
+    run_baselines(d)  # the initial data (clean.initial.mcap); no aligned.mcap, so no fused baselines
     rep = build_report(d).data
     assert rep["session"]["has_truth"] is False and "truth" not in rep
     assert any("aligned.mcap" in m for m in rep["missing"])
