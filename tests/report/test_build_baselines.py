@@ -70,3 +70,21 @@ def test_awf_file_is_the_paper_chain_computed_in_memory(session):
     got = read_fused(session / "fused.awf.mcap")[0]
     assert np.array_equal(got.valid, mine.valid) and got.valid.any()
     assert np.array_equal(got.positions[got.valid], mine.positions[mine.valid])
+
+
+def test_report_command_remakes_a_missing_baseline(session, full, tmp_path):
+    from typer.testing import CliRunner
+
+    import kinlog.cli.report as cli
+    from kinlog.io import Recording
+    from tests.conftest import command_app
+
+    d = tmp_path / "s"
+    shutil.copytree(session, d)
+    (d / "fused.ro-awf.mcap").unlink()
+    res = CliRunner().invoke(command_app(cli), ["report", str(d), "--no-figures", "--no-rrd"], env={"COLUMNS": "160"})
+    assert res.exit_code == 0, res.output
+    prov = Recording(d / "fused.ro-awf.mcap").provenance
+    assert prov.stage == "fuse" and prov.params["method"] == "awf-paper"
+    rep = json.loads((d / "report.json").read_text())
+    assert rep["missing"] == full["missing"] and rep["methods"]["RO+AWF"] == full["methods"]["RO+AWF"]
