@@ -99,7 +99,7 @@ def test_installed_kinlog_runs_the_demo_and_a_pipeline_by_name(installed, tmp_pa
     (d2 / "raw.mcap").write_bytes((outside / "D" / "raw.mcap").read_bytes())
     r = run("run", "default", "D2/")
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "4 ran, 0 skipped" in r.stdout and "reference sensor: kinect3" in r.stdout
+    assert "11 ran, 0 skipped" in r.stdout and "reference sensor: kinect3" in r.stdout  # 3 clean steps, align, fuse, 5 baseline steps, report
     # the same pipeline on the same recording: the same fused result as the demo's
     assert (d2 / "report.json").exists()
     a = json.loads((d2 / "report.json").read_text())["methods"]["kinlog"]["joint_rmse_m"]
