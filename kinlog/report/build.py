@@ -1,18 +1,21 @@
 """The report of one session: the paper's Table I and II for the session's own data, truth
 metrics when the session has truth, and the leave-one-sensor-out error.
 
-``build_report(session_dir)`` reads the session's MCAP files, recomputes the paper's four
-settings in memory with the stage functions, and returns a ``Report``: the JSON-able dict
-(keys documented in docs/report.md) plus the time series the figures and ``report.rrd`` show.
+``build_report(session_dir)`` reads the session's MCAP files and measures them (it fuses only
+for the leave-one-sensor-out error); it returns a ``Report``: the JSON-able dict (keys
+documented in docs/report.md) plus the time series the figures and ``report.rrd`` show.
 
-The paper's settings (Section IV.B):
+The paper's settings (Section IV.B) are files the runner's baseline steps make
+(``kinlog.pipeline.steps``; names in ``kinlog.layout``), each with its provenance:
 
 - ``RO`` (remove outliers): each sensor's cleaned data = ``sensors.<s>.cleaned`` (clean.mcap);
-- ``AWF``: adaptive weighted fusion WITHOUT removing outliers: raw -> clean with
-  ``CleanParams.passthrough()`` (subject selection only) -> align with the session's own
-  calibrations (aligned.mcap) -> fuse ``awf-paper``;
-- ``RO+AF``: clean.mcap -> aligned.mcap -> fuse ``average``;
-- ``RO+AWF``: clean.mcap -> aligned.mcap -> fuse ``awf-paper``;
+- initial data = ``sensors.<s>.initial``: clean.initial.mcap (``CleanParams.passthrough()``:
+  subject selection only);
+- ``AWF``: adaptive weighted fusion WITHOUT removing outliers: clean.initial.mcap -> align with
+  the session's own calibrations and clocks (aligned.initial.mcap) -> fuse ``awf-paper``
+  (fused.awf.mcap);
+- ``RO+AF``: aligned.mcap -> fuse ``average`` (fused.ro-af.mcap);
+- ``RO+AWF``: aligned.mcap -> fuse ``awf-paper`` (fused.ro-awf.mcap);
 - ``kinlog``: the session's fused.mcap (kinlog's default pipeline, or whatever made it);
 - with truth, ``truth.series``: the true joints on the reference timeline, as a target.
 
@@ -21,15 +24,14 @@ series (``gait.strides``), and with a reference skeleton (``S/reference.mcap`` o
 ``build_report(reference=...)``) the ``reference`` section: alignment, joint RMSE/bias and the
 agreement (Bland-Altman, ICC(2,1)) per gait parameter for every method, sensor and the truth.
 
-What cannot be computed (a missing stage file, no truth, a bone whose joints are never
-valid, a stage not installed) becomes ``null`` with the reason in ``null_reasons`` and in the
+What cannot be computed (a missing stage or baseline file, no truth, a bone whose joints are
+never valid) becomes ``null`` with the reason in ``null_reasons`` and in the
 tables; nothing is reported as zero.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -41,6 +43,7 @@ import numpy as np
 from kinlog.errors import InputError, KinlogError
 from kinlog.io import Recording, read_calibrations, read_fused, read_raw, read_skeletons, read_truth, read_weights
 from kinlog.joints import JointSet
+from kinlog.layout import ALIGNED_INITIAL, BASELINES, CLEAN_INITIAL
 from kinlog.metrics import truth as tm
 from kinlog.metrics.bones import bone_lengths, bone_table, nanstd, table1_bones
 from kinlog.metrics.gait import GaitResult, gait, knee_flexion
@@ -56,7 +59,7 @@ REPORT_VERSION = 1
 FILES = {"raw": "raw.mcap", "clean": "clean.mcap", "aligned": "aligned.mcap", "fused": "fused.mcap"}
 METHODS = ("AWF", "RO+AF", "RO+AWF", "kinlog")
 # the paper's fuse method of each of its settings
-PAPER_FUSE = {"AWF": "awf-paper", "RO+AF": "average", "RO+AWF": "awf-paper"}
+PAPER_FUSE = {m: method for m, (_, method, _) in BASELINES.items()}
 UNUSABLE = "unusable"  # the reason text of the paper's '\' (> 1/3 of the samples are outliers)
 UNUSABLE_SHARE = 1.0 / 3.0
 
@@ -106,31 +109,20 @@ class _Nulls:
         self.reasons.setdefault(path, reason)
 
 
-# --- stage access (lazy: the report works, with reasons, while a stage is not installed) ---
+# --- parameters recorded in a file ---------------------------------------------------------
 
 
-class _Unavailable(KinlogError):
-    """A stage the report needs is not importable."""
-
-
-def _stage(module: str) -> Any:
-    try:
-        return importlib.import_module(module)
-    except ImportError as err:
-        raise _Unavailable(f"{module} is not available ({err})") from err
-
-
-def _params_from_provenance(path: Path, stage: str, cls_default: Callable[[], Any]) -> tuple[Any, str]:
-    """The stage parameters recorded in ``path``'s provenance, or the defaults (with a note)."""
-    from kinlog.pipeline.config import build_params, params_class
+def _fuse_params(path: Path) -> tuple[Any, str]:
+    """(the fuse parameters recorded in ``path``'s provenance, else the defaults; a note then)."""
+    from kinlog.stages.fuse.params import FuseParams, params_from_dict
 
     try:
         prov = Recording(path).provenance
         if prov is None or not prov.params:
-            return cls_default(), f"{path.name} records no {stage} parameters; defaults used"
-        return build_params(params_class(stage), prov.params, stage, str(path)), ""
+            return FuseParams(), f"{path.name} records no fuse parameters; defaults used"
+        return params_from_dict(dict(prov.params)), ""
     except KinlogError as err:
-        return cls_default(), f"{stage} parameters of {path.name} could not be rebuilt ({err}); defaults used"
+        return FuseParams(), f"fuse parameters of {path.name} could not be rebuilt ({err}); defaults used"
 
 
 # --- per-series metrics ------------------------------------------------------------------
@@ -294,6 +286,9 @@ class _Session:
     weights: FusionWeights | None = None
     session_id: str = ""
     pipeline: str = ""
+    initial: dict[str, Skeletons] | None = None  # clean.initial.mcap
+    aligned_initial: dict[str, Skeletons] | None = None  # aligned.initial.mcap (AWF's inputs)
+    baselines: dict[str, Skeletons] = field(default_factory=dict)  # RO+AF, ... -> fused series
 
 
 def _try(sess: _Session, name: str, fn: Callable[[], Any]) -> Any:
@@ -326,6 +321,7 @@ def _load(session_dir: Path) -> _Session:
         if got is not None:
             sess.fused, sess.fused_method, _ = got
         sess.weights = _try(sess, "fused.mcap /fused/weights", lambda: read_weights(paths["fused"]))
+    _load_baselines(sess)
     for k in ("fused", "aligned", "clean", "raw"):
         p = paths[k]
         if p.exists():
@@ -337,6 +333,28 @@ def _load(session_dir: Path) -> _Session:
                 sess.session_id = sess.session_id or prov.session_id
                 sess.pipeline = sess.pipeline or prov.pipeline
     return sess
+
+
+def _load_baselines(sess: _Session) -> None:
+    """The baseline steps' files (``kinlog.layout.BASELINE_FILES``); a missing one is listed as missing."""
+    for name, kind in ((CLEAN_INITIAL, "clean"), (ALIGNED_INITIAL, "aligned")):
+        p = sess.dir / name
+        if not p.exists():
+            sess.missing.append(f"{name}: file not found")
+            continue
+        got = _try(sess, name, lambda p=p, kind=kind: read_skeletons(p, kind))
+        if kind == "clean":
+            sess.initial = got
+        else:
+            sess.aligned_initial = got
+    for m, (name, _, _) in BASELINES.items():
+        p = sess.dir / name
+        if not p.exists():
+            sess.missing.append(f"{name}: file not found")
+            continue
+        got = _try(sess, name, lambda p=p: read_fused(p))
+        if got is not None:
+            sess.baselines[m] = got[0]
 
 
 def _reference(sess: _Session) -> str | None:
@@ -352,83 +370,44 @@ def _reference(sess: _Session) -> str | None:
     return names[0] if names else None
 
 
-# --- the paper's settings in memory ----------------------------------------------------------
+# --- the paper's settings, from their files ---------------------------------------------------
 
 
 def _fuse_fn(method_params: Any) -> Callable[[dict[str, Skeletons]], Skeletons]:
-    fuse_mod = _stage("kinlog.stages.fuse")
+    """A fusion of aligned sensors with ``method_params`` (for the leave-one-sensor-out error)."""
 
     def run(d: dict[str, Skeletons]) -> Skeletons:
-        return fuse_mod.fuse(d, method_params).fused
+        from kinlog.stages.fuse import fuse
+
+        return fuse(d, method_params).fused
 
     return run
 
 
-def _paper_params(method: str) -> Any:
-    fp = _stage("kinlog.stages.fuse").FuseParams
-    if method == "awf-paper":
-        return fp.paper() if hasattr(fp, "paper") else fp(method="awf-paper")
-    return fp(method=method)
-
-
-def _settings(sess: _Session, nulls: _Nulls) -> tuple[dict[str, Skeletons | None], dict[str, dict[str, Skeletons] | None], dict[str, Any], dict[str, Skeletons] | None]:
-    """(method -> fused series, method -> its aligned inputs, method -> fuse params, initial per sensor)."""
+def _settings(sess: _Session, nulls: _Nulls) -> tuple[dict[str, Skeletons | None], dict[str, dict[str, Skeletons] | None], dict[str, Any]]:
+    """(method -> fused series, method -> its aligned inputs, method -> fuse params), from the
+    session's fused files; a method whose file is missing or unreadable is null with the reason."""
     fused: dict[str, Skeletons | None] = dict.fromkeys(METHODS)
     inputs: dict[str, dict[str, Skeletons] | None] = dict.fromkeys(METHODS)
     params: dict[str, Any] = dict.fromkeys(METHODS)
-    initial: dict[str, Skeletons] | None = None
-    # per-sensor initial data: the subject only, nothing removed
-    if sess.raws is not None:
-        try:
-            clean_mod = _stage("kinlog.stages.clean")
-            res = clean_mod.clean_session(sess.raws, clean_mod.CleanParams.passthrough())
-            initial = {s: r.skeletons for s, r in res.items()}
-        except KinlogError as err:
-            sess.notes.append(f"initial data (passthrough clean) not computed: {err}")
-    # RO+AF, RO+AWF from the session's aligned data
-    for m in ("RO+AF", "RO+AWF"):
-        if sess.aligned is None:
-            nulls.null(f"methods.{m}", "aligned.mcap missing or unreadable")
+    aligned_of = {"AWF": sess.aligned_initial, "RO+AF": sess.aligned, "RO+AWF": sess.aligned}
+    for m, (name, _, aligned_name) in BASELINES.items():
+        if m not in sess.baselines:
+            nulls.null(f"methods.{m}", f"{name} missing or unreadable (the baseline step makes it from {aligned_name})")
             continue
-        try:
-            params[m] = _paper_params(PAPER_FUSE[m])
-            fused[m] = _fuse_fn(params[m])(sess.aligned)
-            inputs[m] = sess.aligned
-        except KinlogError as err:
-            nulls.null(f"methods.{m}", f"fusion failed: {err}")
-    # AWF: initial data aligned with the session's calibrations, fused without outlier removal
-    if initial is None:
-        nulls.null("methods.AWF", "initial data unavailable (raw.mcap missing or clean stage unavailable)")
-    elif sess.calibrations is None:
-        nulls.null("methods.AWF", "no calibrations (aligned.mcap missing or unreadable)")
-    else:
-        try:
-            align_mod = _stage("kinlog.stages.align")
-            ap, note = _params_from_provenance(sess.dir / FILES["aligned"], "align", align_mod.AlignParams)
-            if note:
-                sess.notes.append(note)
-            # the session's own calibrations in full (transforms and clocks): AWF differs from
-            # RO+AWF only in the outlier removal, and nothing is re-estimated from outlier-laden data
-            res = align_mod.align_session(initial, ap, calibrations=sess.calibrations, use_calibration_clocks=True)
-            params["AWF"] = _paper_params("awf-paper")
-            fused["AWF"] = _fuse_fn(params["AWF"])(res.aligned)
-            inputs["AWF"] = res.aligned
-        except KinlogError as err:
-            nulls.null("methods.AWF", f"align/fuse of the initial data failed: {err}")
+        fused[m], inputs[m] = sess.baselines[m], aligned_of[m]
+        params[m], note = _fuse_params(sess.dir / name)
+        if note:
+            sess.notes.append(note)
     # kinlog: the session's own fusion
     if sess.fused is None:
         nulls.null("methods.kinlog", "fused.mcap missing or unreadable")
     else:
-        fused["kinlog"] = sess.fused
-        inputs["kinlog"] = sess.aligned
-        try:
-            fuse_mod = _stage("kinlog.stages.fuse")
-            params["kinlog"], note = _params_from_provenance(sess.dir / FILES["fused"], "fuse", fuse_mod.FuseParams)
-            if note:
-                sess.notes.append(note)
-        except KinlogError as err:
-            sess.notes.append(f"kinlog fuse parameters unavailable: {err}")
-    return fused, inputs, params, initial
+        fused["kinlog"], inputs["kinlog"] = sess.fused, sess.aligned
+        params["kinlog"], note = _fuse_params(sess.dir / FILES["fused"])
+        if note:
+            sess.notes.append(note)
+    return fused, inputs, params
 
 
 # --- the report --------------------------------------------------------------------------------
@@ -452,111 +431,31 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
     sess = _load(sdir)
     nulls = _Nulls()
     rep = Report(data={}, session_id=sess.session_id, session_dir=sdir, weights=sess.weights)
-    ref = _reference(sess)
     any_sk = next(iter((sess.clean or sess.aligned or {}).values()), sess.fused)
     js = any_sk.joint_set if any_sk is not None else (next(iter(sess.raws.values())).joint_set if sess.raws else None)
     rep.joint_set = js
-    fused, inputs, params, initial = _settings(sess, nulls)
-    sensor_names = list(sess.raws or sess.clean or sess.aligned or {})
-    has_truth = sess.truth is not None
-
+    fused, inputs, params = _settings(sess, nulls)
     # the knee periodicity of every series on the reference clock (methods, truth, the reference
     # sensor) is scored on the same strides: those of the kinlog fusion, else RO+AF
-    common = _common_strikes(fused)
-    # -- sensors: initial and cleaned (RO)
-    sensors: dict[str, Any] = {}
-    reported: dict[str, np.ndarray] = {}
+    ctx = _Ctx(sess, nulls, rep, _reference(sess), _common_strikes(fused))
+    sensor_names = list(sess.raws or sess.clean or sess.aligned or {})
     counts = _clean_counts(sdir / FILES["clean"]) if sess.clean is not None else {}
     cv_rules = _cross_view_rules(sdir / FILES["clean"]) if sess.clean is not None else {}
-    for s in sensor_names:
-        entry: dict[str, Any] = {}
-        unusable_b: set[str] = set()
-        cleaned = (sess.clean or {}).get(s)
-        init_s = (initial or {}).get(s)
-        if cleaned is not None:
-            reported[s] = reported_mask(cleaned, init_s)
-            share, unusable, why_nan = outlier_shares(cleaned, reported[s], counts.get(s))
-            unusable_b = _unusable_bones(cleaned.joint_set, unusable)
-        path = f"sensors.{s}.initial"
-        if initial is not None and s in initial:
-            entry["initial"], rep.series[f"{s}/initial"], _ = series_metrics(
-                initial[s], path, nulls, unusable_bones=unusable_b, cycle_strikes=common if s == ref else None)
-        else:
-            entry["initial"] = {"bone_length_std_m": None}
-            nulls.null(path, "initial data unavailable (raw.mcap missing or clean stage unavailable)")
-        path = f"sensors.{s}.cleaned"
-        if cleaned is not None:
-            c, rep.series[f"{s}/cleaned"], _ = series_metrics(cleaned, path, nulls, unusable_bones=unusable_b,
-                                                               cycle_strikes=common if s == ref else None)
-            c["outlier_share"] = {n: nulls.val(v, f"{path}.outlier_share.{n}", why_nan.get(j, "joint never reported"))
-                                  for j, (n, v) in enumerate(zip(cleaned.joint_set.joints, share, strict=True))}
-            c["unusable_joints"] = [n for n, u in zip(cleaned.joint_set.joints, unusable, strict=True) if u]
-            # which cross-view rule decided how many samples, and its calls (docs/clean.md)
-            got = cv_rules.get(s, {})
-            c["cross_view_rules"] = {r: {k: (int(got[r][k]) if r in got else nulls.val(
-                None, f"{path}.cross_view_rules.{r}.{k}", "no cross-view pass in clean.mcap")) for k in ("decided", "calls")}
-                for r in CROSS_VIEW_RULES}
-            if has_truth:
-                c["joint_rmse_m"] = _rmse_vs_truth(sess.truth, cleaned, s, s, f"{path}.joint_rmse_m", nulls,
-                                                   mirrored=_mirrored_frames(sess.truth, cleaned))
-            entry["cleaned"] = c
-        else:
-            entry["cleaned"] = {"bone_length_std_m": None, "outlier_share": None, "coverage": None}
-            if has_truth:
-                entry["cleaned"]["joint_rmse_m"] = None
-            nulls.null(path, "clean.mcap missing or unreadable")
-        sensors[s] = entry
-
-    # -- methods (periodicity on the common strides: it then measures the knee angle, not how
-    # well each series' own feet gave its heel strikes)
-    methods: dict[str, Any] = {}
-    for m in METHODS:
-        path = f"methods.{m}"
-        sk = fused[m]
-        if sk is None:
-            methods[m] = {k: None for k in ("bone_length_std_m", "knee_angle_std_deg", "step_width_std_m",
-                                             "coverage", "loo_rmse_m")}
-            if has_truth:
-                methods[m]["joint_rmse_m"] = None
-            continue
-        out, rep.series[m], _ = series_metrics(sk, path, nulls, cycle_strikes=common)
-        out["fuse_method"] = sess.fused_method if m == "kinlog" else PAPER_FUSE[m]
-        if has_truth and ref is not None:
-            out["joint_rmse_m"] = _rmse_vs_truth(sess.truth, sk, ref, ref, f"{path}.joint_rmse_m", nulls)
-        out["loo_rmse_m"], out["loo_per_sensor_m"] = _loo(m, inputs[m], sess.aligned, params[m], path, nulls)
-        methods[m] = out
-
+    reported: dict[str, np.ndarray] = {}
+    sensors = {s: _sensor_entry(ctx, s, counts.get(s), cv_rules.get(s, {}), reported) for s in sensor_names}
+    methods = {m: _method_entry(ctx, m, fused[m], inputs[m], params[m]) for m in METHODS}
     data: dict[str, Any] = {
         "report_version": REPORT_VERSION,
-        "session": {
-            "id": sess.session_id, "dir": sdir.resolve().name, "pipeline": pipeline or sess.pipeline,
-            "reference": ref, "sensors": sensor_names, "joint_set": js.name if js else None,
-            "has_truth": has_truth,
-            "files": {k: (sdir / v).exists() for k, v in FILES.items()},
-            "n_frames": int(sess.fused.n_frames) if sess.fused is not None else None,
-            "duration_s": (float(sess.fused.t_ns[-1] - sess.fused.t_ns[0]) / 1e9
-                           if sess.fused is not None and sess.fused.n_frames > 1 else None),
-            "table1_bones": table1_bones(js) if js else [],
-        },
+        "session": _session_json(sess, pipeline, ctx.ref, sensor_names, js),
         "missing": sess.missing,
         "notes": sess.notes,
         "sensors": sensors,
         "methods": methods,
     }
     truth_sk = None
-    if has_truth:
-        data["truth"] = _truth_section(sess, ref, nulls, reported)
-        timeline = sess.fused if sess.fused is not None else next(
-            (sk for sk in (sess.aligned or {}).values()), None)
-        if ref is not None and timeline is not None and ref in sess.truth.poses:
-            # the truth itself as a series on the reference timeline: the gait values to aim at
-            tsk = Skeletons.from_positions("truth", timeline.t_ns,
-                                           tm.truth_in_frame(sess.truth, ref, timeline.t_ns), ref, timeline.joint_set)
-            data["truth"]["series"], rep.series["truth"], _ = series_metrics(tsk, "truth.series", nulls,
-                                                                             cycle_strikes=common)
-            truth_sk = tsk
-        else:
-            nulls.null("truth.series", "needs the reference timeline (fused.mcap or aligned.mcap)")
+    if ctx.has_truth:
+        data["truth"] = _truth_section(sess, ctx.ref, nulls, reported)
+        truth_sk = _truth_series(ctx, data["truth"])
     if reference is None:
         reference = _try(sess, REFERENCE_FILE, lambda: load_reference(sdir))
     add_reference(data, rep.extra, reference, fused, sess.aligned, truth_sk, nulls, reference_options)
@@ -564,6 +463,112 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
     data["null_reasons"] = dict(sorted(nulls.reasons.items()))
     rep.data = data
     return rep
+
+
+@dataclass
+class _Ctx:
+    """What every section of one report shares."""
+
+    sess: _Session
+    nulls: _Nulls
+    rep: Report
+    ref: str | None
+    common: dict[str, np.ndarray] | None  # common heel strikes (``_common_strikes``)
+
+    @property
+    def has_truth(self) -> bool:
+        return self.sess.truth is not None
+
+
+def _session_json(sess: _Session, pipeline: str, ref: str | None, sensor_names: list[str],
+                  js: JointSet | None) -> dict[str, Any]:
+    return {
+        "id": sess.session_id, "dir": sess.dir.resolve().name, "pipeline": pipeline or sess.pipeline,
+        "reference": ref, "sensors": sensor_names, "joint_set": js.name if js else None,
+        "has_truth": sess.truth is not None,
+        "files": {k: (sess.dir / v).exists() for k, v in FILES.items()},
+        "n_frames": int(sess.fused.n_frames) if sess.fused is not None else None,
+        "duration_s": (float(sess.fused.t_ns[-1] - sess.fused.t_ns[0]) / 1e9
+                       if sess.fused is not None and sess.fused.n_frames > 1 else None),
+        "table1_bones": table1_bones(js) if js else [],
+    }
+
+
+def _sensor_entry(ctx: _Ctx, s: str, counts: Mapping[str, Mapping[str, int]] | None,
+                  cv_rules: Mapping[str, Mapping[str, int]], reported: dict[str, np.ndarray]) -> dict[str, Any]:
+    """``sensors.<s>``: its initial data and its cleaned data (RO); fills ``reported[s]``."""
+    sess, nulls = ctx.sess, ctx.nulls
+    entry: dict[str, Any] = {}
+    unusable_b: set[str] = set()
+    cleaned = (sess.clean or {}).get(s)
+    initial = (sess.initial or {}).get(s)
+    strikes = ctx.common if s == ctx.ref else None
+    if cleaned is not None:
+        reported[s] = reported_mask(cleaned, initial)
+        share, unusable, why_nan = outlier_shares(cleaned, reported[s], counts)
+        unusable_b = _unusable_bones(cleaned.joint_set, unusable)
+    path = f"sensors.{s}.initial"
+    if initial is not None:
+        entry["initial"], ctx.rep.series[f"{s}/initial"], _ = series_metrics(
+            initial, path, nulls, unusable_bones=unusable_b, cycle_strikes=strikes)
+    else:
+        entry["initial"] = {"bone_length_std_m": None}
+        nulls.null(path, f"initial data unavailable ({CLEAN_INITIAL} missing or unreadable)")
+    path = f"sensors.{s}.cleaned"
+    if cleaned is None:
+        entry["cleaned"] = {"bone_length_std_m": None, "outlier_share": None, "coverage": None}
+        if ctx.has_truth:
+            entry["cleaned"]["joint_rmse_m"] = None
+        nulls.null(path, "clean.mcap missing or unreadable")
+        return entry
+    c, ctx.rep.series[f"{s}/cleaned"], _ = series_metrics(cleaned, path, nulls, unusable_bones=unusable_b,
+                                                           cycle_strikes=strikes)
+    c["outlier_share"] = {n: nulls.val(v, f"{path}.outlier_share.{n}", why_nan.get(j, "joint never reported"))
+                          for j, (n, v) in enumerate(zip(cleaned.joint_set.joints, share, strict=True))}
+    c["unusable_joints"] = [n for n, u in zip(cleaned.joint_set.joints, unusable, strict=True) if u]
+    # which cross-view rule decided how many samples, and its calls (docs/clean.md)
+    c["cross_view_rules"] = {r: {k: (int(cv_rules[r][k]) if r in cv_rules else nulls.val(
+        None, f"{path}.cross_view_rules.{r}.{k}", "no cross-view pass in clean.mcap")) for k in ("decided", "calls")}
+        for r in CROSS_VIEW_RULES}
+    if ctx.has_truth:
+        c["joint_rmse_m"] = _rmse_vs_truth(sess.truth, cleaned, s, s, f"{path}.joint_rmse_m", nulls,
+                                           mirrored=_mirrored_frames(sess.truth, cleaned))
+    entry["cleaned"] = c
+    return entry
+
+
+def _method_entry(ctx: _Ctx, m: str, sk: Skeletons | None, inputs: Mapping[str, Skeletons] | None,
+                  params: Any) -> dict[str, Any]:
+    """``methods.<m>`` (periodicity on the common strides: it then measures the knee angle, not
+    how well each series' own feet gave its heel strikes)."""
+    path = f"methods.{m}"
+    if sk is None:
+        out: dict[str, Any] = {k: None for k in ("bone_length_std_m", "knee_angle_std_deg", "step_width_std_m",
+                                                  "coverage", "loo_rmse_m")}
+        if ctx.has_truth:
+            out["joint_rmse_m"] = None
+        return out
+    out, ctx.rep.series[m], _ = series_metrics(sk, path, ctx.nulls, cycle_strikes=ctx.common)
+    out["fuse_method"] = ctx.sess.fused_method if m == "kinlog" else PAPER_FUSE[m]
+    if ctx.has_truth and ctx.ref is not None:
+        out["joint_rmse_m"] = _rmse_vs_truth(ctx.sess.truth, sk, ctx.ref, ctx.ref, f"{path}.joint_rmse_m", ctx.nulls)
+    out["loo_rmse_m"], out["loo_per_sensor_m"] = _loo(m, inputs, ctx.sess.aligned, params, path, ctx.nulls)
+    return out
+
+
+def _truth_series(ctx: _Ctx, section: dict[str, Any]) -> Skeletons | None:
+    """The truth itself as a series on the reference timeline (``truth.series``): the gait values to aim at."""
+    sess, ref = ctx.sess, ctx.ref
+    assert sess.truth is not None
+    timeline = sess.fused if sess.fused is not None else next((sk for sk in (sess.aligned or {}).values()), None)
+    if ref is None or timeline is None or ref not in sess.truth.poses:
+        ctx.nulls.null("truth.series", "needs the reference timeline (fused.mcap or aligned.mcap)")
+        return None
+    tsk = Skeletons.from_positions("truth", timeline.t_ns, tm.truth_in_frame(sess.truth, ref, timeline.t_ns), ref,
+                                   timeline.joint_set)
+    section["series"], ctx.rep.series["truth"], _ = series_metrics(tsk, "truth.series", ctx.nulls,
+                                                                   cycle_strikes=ctx.common)
+    return tsk
 
 
 def _mirrored_frames(truth: Truth, sk: Skeletons) -> np.ndarray | None:
