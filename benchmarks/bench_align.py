@@ -150,8 +150,9 @@ def main(quick: bool = False, seeds: list[int] | None = None, duration: float | 
     for faults, passthrough in (("all", False), ("all,-bias", False), ("all", True)):
         a = accuracy(seeds, duration, faults, passthrough)
         label = faults + (" (passthrough clean)" if passthrough else "")
-        print(f"  {label:28s} rot max {a['rot_max']:.2f} / med {a['rot_med']:.2f} deg | trans max {a['trans_max']:.1f} / "
-              f"med {a['trans_med']:.1f} cm | body err max {a['body_max']:.1f} / med {a['body_med']:.1f} mm | clock max "
+        print(f"  {label:28s} rot max {a['rot_max']:.2f} / med {a['rot_med']:.2f} deg | "
+              f"trans max {a['trans_max']:.1f} / med {a['trans_med']:.1f} cm | "
+              f"body err max {a['body_max']:.1f} / med {a['body_med']:.1f} mm | clock max "
               f"{a['clock_max']:.1f} / med {a['clock_med']:.1f} ms | mirrors {'ok' if a['mirrors_ok'] else 'WRONG'} | "
               f"leg-swap recall {a['recall']:.3f} of {a['n_swaps']} (false+ {a['false_pos_rate'] * 100:.2f}%)")
         print(f"  {'':28s} the fit's own standard errors: rotation {a['rot_std_med']:.2f} deg, position "

@@ -48,7 +48,7 @@ def archive(n: int, seconds: float) -> Path:
     root = CACHE / f"batch-{n}x{seconds:g}s"
     jobs = [(str(root / f"subject{i + 1:02d}"), 2000 + i, seconds) for i in range(n)]
     with ProcessPoolExecutor(max_workers=2) as pool:
-        list(pool.map(simulate_session, *zip(*jobs)))
+        list(pool.map(simulate_session, *zip(*jobs, strict=True)))
     return root
 
 

@@ -113,7 +113,7 @@ def main(blocks: int = 5, n_sessions: int = 10, duration: float = 60.0, quick: b
         runs = [session(s, duration) for s in seeds]
         truth0 = runs[0][0]
         pairs = {f"s{s}": session_pairs(r.aligned, {k: c.transform for k, c in r.calibrations.items()}, REF,
-                                        AlignParams().rigid) for s, (_t, _c, r) in zip(seeds, runs)}
+                                        AlignParams().rigid) for s, (_t, _c, r) in zip(seeds, runs, strict=True)}
         own_err = [errors(t, {k: c.transform for k, c in r.calibrations.items() if k != REF}) for t, _c, r in runs]
         sensors = sorted(own_err[0])
         all_pairs.update(pairs)
@@ -140,13 +140,14 @@ def main(blocks: int = 5, n_sessions: int = 10, duration: float = 60.0, quick: b
             print(f"  block {b}, {n:2d} sessions: worst sensor rotation {rot:.2f} deg, position {pos * 100:.2f} cm, "
                   f"at the subject {subj * 100:.2f} cm | "
                   "per sensor " + ", ".join(f"{s} {err[s][0]:.2f}/{err[s][1] * 100:.1f}" for s in sorted(err))
-                  + f" | pool std rot {np.median([p.fit.posterior_rotation_std_deg for p in pool.sensors.values()]):.2f} "
+                  + " | pool std rot "
+                  f"{np.median([p.fit.posterior_rotation_std_deg for p in pool.sensors.values()]):.2f} "
                   f"deg, pos {np.median([p.fit.position_std_m for p in pool.sensors.values()]) * 100:.2f} cm"
                   f" | sessions left out {excl}" + (f": {'; '.join(pool.findings)}" if pool.findings else ""))
             if n == n_sessions:
                 rig = {s: Calibration(s, REF, p.fit.transform, np.array([]), "pooled")
                        for s, p in pool.sensors.items()}
-                for seed, (t, clean, r) in zip(seeds, runs):
+                for seed, (t, clean, r) in zip(seeds, runs, strict=True):
                     own = fused_rmse(t, r)
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
@@ -199,7 +200,8 @@ def main(blocks: int = 5, n_sessions: int = 10, duration: float = 60.0, quick: b
     worse = [(s, o, w) for s, o, w, _e in rmse_rows if w > o]
     print(f"fused RMSE (kinlog default fuse), rig calibration ({n_sessions}-session pool of the block) vs own: "
           f"ratio median {np.median(ratios):.4f}, min {ratios.min():.4f}, max {ratios.max():.4f}; "
-          f"mean {np.mean([w for _s, _o, w, _e in rmse_rows]) * 100:.3f} vs {np.mean([o for _s, o, _w, _e in rmse_rows]) * 100:.3f} cm; "
+          f"mean {np.mean([w for _s, _o, w, _e in rmse_rows]) * 100:.3f} vs "
+          f"{np.mean([o for _s, o, _w, _e in rmse_rows]) * 100:.3f} cm; "
           f"worse in {len(worse)} of {len(rmse_rows)}"
           + (": " + ", ".join(f"seed {s} {o * 100:.3f} -> {w * 100:.3f} cm" for s, o, w in worse) if worse else ""))
     own_w = np.array([e for *_x, e in rmse_rows])

@@ -90,9 +90,10 @@ def speed() -> list[dict]:
     print(f"ratio clustering / plain    : {clus / plain:7.2f}  (target <= 1.5)")
     print(f"plain K-means, float64 only : {plain64 * 1e3:7.1f} ms  (exact scikit-learn fixed point)")
     rows = [
-        {"bench": "clean", "case": "whole stage, default, 5x1500 frames (CPU s)", "seconds": stage, "target": "<= 0.25 s",
-         "ok": stage <= 0.25},
-        {"bench": "clean", "case": "whole stage, paper (CPU s)", "seconds": paper, "target": "<= 0.25 s", "ok": paper <= 0.25},
+        {"bench": "clean", "case": "whole stage, default, 5x1500 frames (CPU s)", "seconds": stage,
+         "target": "<= 0.25 s", "ok": stage <= 0.25},
+        {"bench": "clean", "case": "whole stage, paper (CPU s)", "seconds": paper, "target": "<= 0.25 s",
+         "ok": paper <= 0.25},
         {"bench": "clean", "case": "clustering + rules / plain batched K-means", "seconds": clus, "ratio": clus / plain,
          "target": "<= 1.5", "ok": clus / plain <= 1.5},
         {"bench": "clean", "case": "cross-view pass, 5x1500 frames (CPU s)", "seconds": cv},

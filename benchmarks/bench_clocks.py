@@ -55,7 +55,7 @@ def _shifts(seed: int, sensors: list[str]) -> dict[str, int]:
 
 def run(seeds: list[int], durations: list[float], mode: str, params: AlignParams) -> dict:
     errors, zs, stops, per_dur = [], [], [], {}
-    for seed, dur in zip(seeds, durations):
+    for seed, dur in zip(seeds, durations, strict=True):
         truth, clean = _session(seed, dur)
         shift = _shifts(seed, sorted(clean)) if mode == "far" else dict.fromkeys(clean, 0)
         clean = {s: sk.with_(t_ns=sk.t_ns + shift[s]) for s, sk in clean.items()}

@@ -117,7 +117,8 @@ def bench_accuracy(seeds: list[int], duration: float) -> None:
     kp = KinlogParams()
     variants["kinlog centred var window"] = replace(FuseParams(), kinlog=replace(kp, centered=True))
     variants["kinlog no shrinkage"] = replace(FuseParams(), kinlog=replace(kp, shrink_samples=0.0))
-    variants["kinlog r per class (fixed)"] = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, r_source="class")))
+    variants["kinlog r per class (fixed)"] = replace(FuseParams(),
+                                                     kinlog=replace(kp, cv=replace(kp.cv, r_source="class")))
     variants["kinlog no pelvis bone"] = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, pelvis=False)))
     variants["kinlog round 1 (none of 3)"] = replace(FuseParams(), kinlog=replace(
         kp, shrink_samples=0.0, cv=replace(kp.cv, r_source="class", pelvis=False)))

@@ -82,7 +82,7 @@ def archive(n: int, name: str) -> tuple[Path, float]:
     root = CACHE / name
     jobs = [(str(root / f"subject{i + 1:02d}"), 1000 + i, PAPER_FRAMES / RATE_HZ) for i in range(n)]
     with ProcessPoolExecutor(max_workers=2) as pool:
-        spent = sum(pool.map(simulate_session, *zip(*jobs)))
+        spent = sum(pool.map(simulate_session, *zip(*jobs, strict=True)))
     return root, spent
 
 
@@ -283,7 +283,8 @@ def bench_hour(pipeline_path: Path, minutes: float, trace: bool, guard_mb: float
         ok = res["seconds"] <= t_target and res["max_rss_mb"] <= HOUR_TARGET_MB
         rows.append({"bench": "pipeline", "case": f"{minutes:g}-minute session ({n_msgs} messages)",
                      "seconds": res["seconds"], "target": f"<= {t_target:g} s, <= {HOUR_TARGET_MB:g} MB",
-                     "ok": ok, "note": f"peak RSS {res['max_rss_mb']:.0f} MB (peak after each step {res['rss_after_mb']}); "
+                     "ok": ok, "note": f"peak RSS {res['max_rss_mb']:.0f} MB "
+                                      f"(peak after each step {res['rss_after_mb']}); "
                                       f"stages s {res['stages']}; "
                                       f"time {verdict(res['seconds'], t_target, ' s')}; memory "
                                       f"{verdict(res['max_rss_mb'], HOUR_TARGET_MB, ' MB')}; "

@@ -34,16 +34,16 @@ HEAVY = ("scipy", "rerun", "sklearn", "matplotlib", "kinlog.tasks", "kinlog.viz"
 from _common import table  # noqa: E402
 
 # runs the CLI's main() in this interpreter, then reports what it imported (stderr, last line)
-PROBE = """
+PROBE = f"HEAVY = {HEAVY!r}\n" + """
 import atexit, json, sys
 def _report():
-    heavy = sorted({h for h in %r for m in sys.modules if m == h or m.startswith(h + '.')})
+    heavy = sorted({h for h in HEAVY for m in sys.modules if m == h or m.startswith(h + '.')})
     print(json.dumps({"modules": len(sys.modules), "heavy": heavy}), file=sys.stderr)
 atexit.register(_report)
 sys.argv = ["kinlog", *sys.argv[1:]]
 from kinlog.cli.main import main
 main()
-""" % (HEAVY,)
+"""
 
 
 def _env() -> dict[str, str]:

@@ -41,7 +41,8 @@ def session(seed: int, n_sensors: int, duration: float, two_others: str | None) 
     sim = simulate(SimConfig(duration_s=duration, seed=seed, rig=RigConfig.paper(n_sensors), faults=faults))
     ap = AlignParams(reference=sim.reference)
     if short:
-        ap = replace(ap, timesync=replace(ap.timesync, enabled=False), rigid=replace(ap.rigid, max_rotation_std_deg=1.0))
+        ap = replace(ap, timesync=replace(ap.timesync, enabled=False),
+                     rigid=replace(ap.rigid, max_rotation_std_deg=1.0))
     cp = CleanParams()
     if two_others is not None:
         cp = replace(cp, cross_view=replace(cp.cross_view, two_others=two_others))

@@ -33,7 +33,7 @@ def _diff(a, b, path="") -> list[str]:
             out += _diff(a.get(k), b.get(k), f"{path}.{k}")
         return out
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        return [d for i, (x, y) in enumerate(zip(a, b)) for d in _diff(x, y, f"{path}[{i}]")]
+        return [d for i, (x, y) in enumerate(zip(a, b, strict=True)) for d in _diff(x, y, f"{path}[{i}]")]
     if isinstance(a, float) and isinstance(b, float):
         return [] if abs(a - b) <= 1e-9 * max(1.0, abs(a)) else [f"{path}: {a} != {b}"]
     return [] if a == b else [f"{path}: {a!r} != {b!r}"]
@@ -71,7 +71,8 @@ def main() -> int:
     sa = json.loads((local / "summary.json").read_text())
     sb = json.loads((dask_dir / "summary.json").read_text())
     diffs = _diff(_strip(sa), _strip(sb))
-    failed = {k: [s for s, d in x.get("sessions", {}).items() if d.get("status") != "ok"] for k, x in (("local", sa), ("dask", sb))}
+    failed = {k: [s for s, d in x.get("sessions", {}).items() if d.get("status") != "ok"]
+              for k, x in (("local", sa), ("dask", sb))}
     print(f"{args.sessions} sessions x {args.seconds:g} s: local processes {t_local:.1f} s, Dask {t_dask:.1f} s; "
           f"failed sessions: local {failed['local']}, dask {failed['dask']}")
     print(json.dumps({k: sa[k] for k in sa if k in ("methods", "claims")}, indent=1)[:6000])

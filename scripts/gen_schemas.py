@@ -27,7 +27,7 @@ def generate(out_dir: Path) -> list[Path]:
         out = out_dir / (proto.stem + "_pb2.py")
         body = out.read_text()
         # protoc stamps its own version; keep the file stable across grpcio-tools releases
-        body = "\n".join(l for l in body.splitlines() if not l.startswith("# Protobuf Python Version")) + "\n"
+        body = "\n".join(ln for ln in body.splitlines() if not ln.startswith("# Protobuf Python Version")) + "\n"
         out.write_text(HEADER.format(name=proto.name) + body)
         written.append(out)
     return written

@@ -31,7 +31,8 @@ def test_shipped_pipelines_with_their_descriptions() -> None:
     assert sorted(found) == files and {"default", "paper"} <= set(found)
     for name, sp in found.items():
         head = tomllib.loads((REPO / "pipelines" / f"{name}.toml").read_text())["pipeline"]
-        assert sp.description == head["description"] and sp.path.read_bytes() == (REPO / "pipelines" / f"{name}.toml").read_bytes()
+        assert sp.description == head["description"]
+        assert sp.path.read_bytes() == (REPO / "pipelines" / f"{name}.toml").read_bytes()
 
 
 def test_a_path_wins_over_a_name(tmp_path, monkeypatch) -> None:

@@ -60,5 +60,6 @@ def write_csv_wide(fh: io.TextIOBase, sk: Skeletons, units: str = "m") -> int:
     t0 = int(sk.t_ns[0]) if sk.n_frames else 0
     for f in range(sk.n_frames):
         t = int(sk.t_ns[f])
-        w.writerow([f + 1, repr((t - t0) / 1e9), t, sk.frame] + ["" if math.isnan(v) else repr(v) for v in pos[f].tolist()])
+        w.writerow([f + 1, repr((t - t0) / 1e9), t, sk.frame]
+                   + ["" if math.isnan(v) else repr(v) for v in pos[f].tolist()])
     return sk.n_frames

@@ -71,7 +71,8 @@ def load_marker_map(path: str | Path | None = None) -> MarkerMap:
         if isinstance(cands, str):
             cands = [cands]
         if not isinstance(cands, list) or not all(
-                isinstance(c, str) or (isinstance(c, list) and c and all(isinstance(x, str) for x in c)) for c in cands):
+                isinstance(c, str) or (isinstance(c, list) and c and all(isinstance(x, str) for x in c))
+                for c in cands):
             raise FormatError(f"{source}: joint {name}: expected a list of labels or lists of labels")
         joints[name] = tuple((c,) if isinstance(c, str) else tuple(c) for c in cands)
     return MarkerMap(js, joints, source)

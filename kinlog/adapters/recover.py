@@ -3,9 +3,10 @@
 The file is read front to back with the non-seeking stream reader (``mcap.stream_reader``),
 which needs no summary section: every record up to the last complete one is kept; a chunk
 cut short fails its length/CRC/decompression check and it and everything after it are
-dropped, while a complete chunk whose payload is damaged (a flipped byte) is skipped alone. Schemas, channels, messages and metadata are copied as stored (so foreign channels
-survive too) into a new, valid file whose provenance has stage ``recover`` and carries the
-session id of the broken file's provenance (a kinlog capture writes it first).
+dropped, while a complete chunk whose payload is damaged (a flipped byte) is skipped alone.
+Schemas, channels, messages and metadata are copied as stored (so foreign channels survive
+too) into a new, valid file whose provenance has stage ``recover`` and carries the session id
+of the broken file's provenance (a kinlog capture writes it first).
 """
 
 from __future__ import annotations

@@ -32,7 +32,8 @@ def _table(summary: dict[str, Any]) -> Table:
 def align(
     clean: Path = typer.Argument(..., help="SESSION/clean.mcap"),
     output: Path = typer.Option(..., "-o", "--output", help="SESSION/aligned.mcap"),
-    reference: str | None = typer.Option(None, "--reference", help="reference sensor, or auto (default: chosen from the data)"),
+    reference: str | None = typer.Option(None, "--reference",
+                                         help="reference sensor, or auto (default: chosen from the data)"),
     calibration: Path | None = typer.Option(None, "--calibration", help="rig calibration JSON to use"),
     save_calibration: Path | None = typer.Option(None, "--save-calibration", help="write this session's calibration"),
     pipeline: Path | None = typer.Option(None, "--pipeline", help="pipeline TOML; its \\[align] table is used"),

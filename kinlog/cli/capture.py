@@ -17,7 +17,8 @@ def capture(output: Path = typer.Option(..., "-o", "--output", help="the .mcap t
             replay_sensor: str | None = typer.Option(None, "--replay-sensor", help="fake: which sensor of --replay"),
             rate: float = typer.Option(30.0, "--rate", help="fake: frames per second"),
             loop: bool = typer.Option(False, "--loop", help="fake: replay again from the start at the end"),
-            fake_log: Path | None = typer.Option(None, "--fake-log", help="fake: sidecar log of every frame handed out"),
+            fake_log: Path | None = typer.Option(None, "--fake-log",
+                                                 help="fake: sidecar log of every frame handed out"),
             device_index: int = typer.Option(0, "--device-index", help="azure: which device"),
             flush_interval: float = typer.Option(1.0, "--flush-interval", help="seconds between flushes "
                                                  "(a kill loses at most this much)")) -> None:
@@ -32,7 +33,8 @@ def capture(output: Path = typer.Option(..., "-o", "--output", help="the .mcap t
         opts = {"device_index": device_index}
     dev = make_device(device, sensor, **opts)
     s = run_capture(dev, output, seconds=seconds, flush_interval_s=flush_interval)["capture"]
-    Console(soft_wrap=True).print(f"{s['sensor']}: {s['frames']} frames, {s['span_s']:.3f} s ({s['stopped']}); wrote [bold]{output}[/bold]")
+    Console(soft_wrap=True).print(f"{s['sensor']}: {s['frames']} frames, {s['span_s']:.3f} s ({s['stopped']}); "
+                                  f"wrote [bold]{output}[/bold]")
 
 
 def recover(broken: Path = typer.Argument(..., help="a truncated .mcap (a killed capture)"),

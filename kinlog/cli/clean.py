@@ -30,7 +30,8 @@ _COUNTED = ("region", "structure", "small_cluster", "sigma3", "tracking_state", 
 def _tables(summary: dict[str, Any]) -> tuple[Table, Table]:
     """(per-sensor totals by reason, per-joint rejected % by sensor with '\\' = unusable)."""
     sensors = summary["sensors"]
-    t = Table("sensor", "frames", "reported", "rejected", "%", *_COUNTED, "leg swaps", title="clean: rejections by reason")
+    t = Table("sensor", "frames", "reported", "rejected", "%", *_COUNTED, "leg swaps",
+              title="clean: rejections by reason")
     for s, d in sensors.items():
         joints = d["joints"].values()
         rep = sum(j["reported"] for j in joints)

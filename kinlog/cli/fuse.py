@@ -1,4 +1,5 @@
-"""``kinlog fuse SESSION/aligned.mcap -o SESSION/fused.mcap [--method M] [--sensor S] [--pipeline X.toml] [--rrd PATH]``."""
+"""``kinlog fuse SESSION/aligned.mcap -o SESSION/fused.mcap [--method M] [--sensor S] [--pipeline X.toml]
+[--rrd PATH]``."""
 
 from __future__ import annotations
 

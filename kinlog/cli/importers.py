@@ -1,4 +1,5 @@
-"""``kinlog import ntu|azure-json|csv``: a session's raw.mcap from a dataset file; ``import trc|c3d``: mocap into reference.mcap."""
+"""``kinlog import ntu|azure-json|csv``: a session's raw.mcap from a dataset file; ``import trc|c3d``: mocap
+into reference.mcap."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ from rich.console import Console
 import_app = typer.Typer(name="import", help="Import a dataset or text source into a raw.mcap.",
                          no_args_is_help=True, add_completion=False)
 
-_SKIP = typer.Option(False, "--skip-bad-frames", help="leave malformed frames out (counted, reported) instead of failing")
+_SKIP = typer.Option(False, "--skip-bad-frames",
+                     help="leave malformed frames out (counted, reported) instead of failing")
 _OUT = typer.Option(..., "-o", "--output", help="the raw.mcap to write (SESSION/raw.mcap)")
 
 

@@ -54,19 +54,19 @@ def main() -> None:
         _load()
         rv = app(standalone_mode=False)
     except interrupt.Interrupted as err:
-        print(interrupt.message(err, " ".join(sys.argv[1:2])), file=sys.stderr)
+        typer.echo(interrupt.message(err, " ".join(sys.argv[1:2])), err=True)
         raise SystemExit(err.exit_code) from None
     except KinlogError as err:
-        print(f"error: {' '.join(str(err).splitlines())}", file=sys.stderr)  # one line, whatever it quotes
+        typer.echo(f"error: {' '.join(str(err).splitlines())}", err=True)  # one line, whatever it quotes
         raise SystemExit(1) from None
     except typer.Exit as ex:
         raise SystemExit(ex.exit_code) from None
     except typer.Abort:
-        print("error: aborted", file=sys.stderr)
+        typer.echo("error: aborted", err=True)
         raise SystemExit(1) from None
     except OSError as err:  # a write the io layer did not see coming (disk full, ...): still one line
         where = f"{err.filename}: " if err.filename else ""
-        print(f"error: {where}{err.strerror or err}", file=sys.stderr)
+        typer.echo(f"error: {where}{err.strerror or err}", err=True)
         raise SystemExit(1) from None
     except Exception as err:
         # usage errors of typer's bundled click: show them as click would, without a traceback

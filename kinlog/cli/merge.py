@@ -10,8 +10,8 @@ from rich.console import Console
 
 def merge(files: list[Path] = typer.Argument(..., help="raw .mcap files, one (or more) sensors each"),
           output: Path = typer.Option(..., "-o", "--output", help="the merged SESSION/raw.mcap"),
-          rename: list[str] = typer.Option([], "--rename", help="old=new (every file) or FILE:old=new "
-                                           "(one file): rename a sensor, e.g. when two PCs both wrote kinect1")) -> None:
+          rename: list[str] = typer.Option([], "--rename", help="old=new (every file) or FILE:old=new (one file): "
+                                           "rename a sensor, e.g. when two PCs both wrote kinect1")) -> None:
     """Merge per-PC raw recordings; every sensor keeps its own timestamps; sources are recorded."""
     from kinlog.tasks.importers import run_merge
 

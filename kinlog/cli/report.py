@@ -114,7 +114,8 @@ def view(
 
         info = session_in_folder(session)
         # --print only prints: the layout file is written when a viewer is really opened
-        bp = session / BLUEPRINT_FILE if dry_run else save_blueprint(session / BLUEPRINT_FILE, info.sensors if info else ())
+        bp = (session / BLUEPRINT_FILE if dry_run
+              else save_blueprint(session / BLUEPRINT_FILE, info.sensors if info else ()))
         shown = shlex.join(["rerun", *map(str, rrds), str(bp)])
         if not dry_run:
             con.print("no display (neither DISPLAY nor WAYLAND_DISPLAY is set). On a machine with a display run:",

@@ -118,7 +118,8 @@ def batch(
     pipeline: str = typer.Argument(..., help=_PIPELINE_HELP),
     archive: Path = typer.Argument(..., help="folder of session folders (each holding raw.mcap)"),
     workers: int = typer.Option(0, "--workers", "-j", help="local processes (0 = one per CPU)"),
-    scheduler: str = typer.Option("", "--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (needs the extra kinlog\\[cluster])"),
+    scheduler: str = typer.Option("", "--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 "
+                                  "(needs the extra kinlog\\[cluster])"),
     force: bool = typer.Option(False, "--force", help="redo every stage of every session"),
     rrd: bool = typer.Option(True, "--rrd/--no-rrd", help="write each stage's rerun log"),
     calibration: Path | None = typer.Option(None, "--calibration", help="rig calibration JSON for every "

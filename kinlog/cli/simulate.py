@@ -30,7 +30,8 @@ def simulate(
                                help="all | none | comma list (noise,bias,occlusion,leg_swap,mirror,spikes,"
                                     "body_lost,drops,clock,second_person) | all,-name"),
     rrd: Path | None = typer.Option(None, "--rrd", help="also write a rerun .rrd of truth and sensor views"),
-    rig: str | None = typer.Option(None, "--rig", help="rig preset: paper, front-back, arc3, far4 (replaces --sensors)"),
+    rig: str | None = typer.Option(None, "--rig",
+                                   help="rig preset: paper, front-back, arc3, far4 (replaces --sensors)"),
     gait: str = typer.Option("normal", "--gait", help="gait preset: normal, slow (0.6 m/s), fast (1.8 m/s), limp, "
                              "variable (stride-to-stride variability)"),
     body: str = typer.Option("average", "--body", help="body preset: average (1.75 m), short (1.50), tall (1.95), "

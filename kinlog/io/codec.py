@@ -156,9 +156,9 @@ def encode_raw(raw: RawBodies) -> list[tuple[int, bytes]]:
             vals[f"bid{k}"] = raw.body_id[rows, k]
             vals[f"pos{k}"] = raw.positions[rows, k].reshape(len(rows), 3 * nj)
             vals[f"st{k}"] = raw.state[rows, k]
-        for r, m in zip(rows.tolist(), lay.encode(len(rows), **vals)):
+        for r, m in zip(rows.tolist(), lay.encode(len(rows), **vals), strict=True):
             data[r] = m
-    return list(zip(raw.t_ns.tolist(), data))
+    return list(zip(raw.t_ns.tolist(), data, strict=True))
 
 
 def decode_raw(sensor: str, datas: Sequence[bytes], source: str = "") -> RawBodies:
@@ -267,7 +267,7 @@ def encode_skeletons(sk: Skeletons) -> list[tuple[int, bytes]]:
     lay = _skel_layout(sk.sensor, sk.frame, sk.joint_set.name, nj)
     data = lay.encode(n, t=sk.t_ns, bid=sk.body_id, pos=sk.positions.reshape(n, nj * 3),
                       valid=sk.valid.astype(np.uint8), reason=sk.reason, state=sk.state, corr=sk.correction)
-    return list(zip(sk.t_ns.tolist(), data))
+    return list(zip(sk.t_ns.tolist(), data, strict=True))
 
 
 def decode_skeletons(sensor: str, datas: Sequence[bytes], source: str = "") -> Skeletons:
@@ -361,7 +361,7 @@ def encode_fused(sk: Skeletons, method: str, n_sensors: np.ndarray) -> list[tupl
     lay = _fused_layout(sk.frame, sk.joint_set.name, method, nj)
     data = lay.encode(n, t=sk.t_ns, pos=sk.positions.reshape(n, nj * 3), valid=sk.valid.astype(np.uint8),
                       ns=np.asarray(n_sensors, dtype=np.uint8))
-    return list(zip(sk.t_ns.tolist(), data))
+    return list(zip(sk.t_ns.tolist(), data, strict=True))
 
 
 def decode_fused(datas: Sequence[bytes], source: str = "") -> tuple[Skeletons, str, np.ndarray]:
@@ -372,7 +372,8 @@ def decode_fused(datas: Sequence[bytes], source: str = "") -> tuple[Skeletons, s
     nj = len(js)
     rec = _fused_layout(first.frame_id, js.name, first.method, nj).decode(datas)
     if rec is not None:
-        t, pos, valid, ns = rec["t"].astype(np.int64), rec["pos"].reshape(n, nj, 3).copy(), rec["valid"].astype(bool), rec["ns"].copy()
+        t, pos = rec["t"].astype(np.int64), rec["pos"].reshape(n, nj, 3).copy()
+        valid, ns = rec["valid"].astype(bool), rec["ns"].copy()
     else:
         msgs = [pb.FusedBody.FromString(d) for d in datas]
         flat = np.empty((n, nj * 3))
@@ -405,7 +406,7 @@ def encode_weights(w: FusionWeights) -> list[tuple[int, bytes]]:
     nj = w.weights.shape[2] if w.weights.ndim == 3 else 0
     lay = _weights_layout(w.sensors, nj)
     data = lay.encode(n, t=w.t_ns, w=w.weights.reshape(n, -1), v=w.variances.reshape(n, -1))
-    return list(zip(w.t_ns.tolist(), data))
+    return list(zip(w.t_ns.tolist(), data, strict=True))
 
 
 def decode_weights(datas: Sequence[bytes]) -> FusionWeights:
@@ -432,7 +433,8 @@ def decode_weights(datas: Sequence[bytes]) -> FusionWeights:
 
 
 def _truth_body_layout(js_name: str, nj: int) -> wire.Layout:
-    return wire.Layout([*wire.fixed64_field(1, "t"), *wire.string_field(2, js_name), *wire.doubles_field(3, "pos", 3 * nj)])
+    return wire.Layout([*wire.fixed64_field(1, "t"), *wire.string_field(2, js_name),
+                        *wire.doubles_field(3, "pos", 3 * nj)])
 
 
 def _truth_faults_layout(sensor: str, nj: int) -> wire.Layout:
@@ -448,7 +450,7 @@ def encode_truth(truth: Truth) -> dict[str, list[tuple[int, object]]]:
     nj = len(js)
     n = truth.t_ns.shape[0]
     body = _truth_body_layout(js.name, nj).encode(n, t=truth.t_ns, pos=truth.world.reshape(n, -1))
-    out: dict[str, list[tuple[int, object]]] = {TRUTH_BODY_TOPIC: list(zip(truth.t_ns.tolist(), body))}
+    out: dict[str, list[tuple[int, object]]] = {TRUTH_BODY_TOPIC: list(zip(truth.t_ns.tolist(), body, strict=True))}
     t0 = int(truth.t_ns[0]) if n else 0
     for s, pose in truth.poses.items():
         out[truth_sensor_topic(s)] = [(t0, pb.TruthSensor(
@@ -459,7 +461,7 @@ def encode_truth(truth: Truth) -> dict[str, list[tuple[int, object]]]:
         k = host.shape[0]
         data = _truth_faults_layout(s, nj).encode(k, host=host, true=truth.true_t_ns[s], jf=faults,
                                                   ff=truth.frame_faults[s])
-        out[truth_faults_topic(s)] = list(zip(host.tolist(), data))
+        out[truth_faults_topic(s)] = list(zip(host.tolist(), data, strict=True))
     return out
 
 
@@ -521,7 +523,7 @@ def encode_reference(ref: Reference) -> dict[str, list[tuple[int, object]]]:
     for k, v in ref.file_metadata.items():
         info.file_metadata[k] = str(v)
     t0 = int(ref.t_ns[0]) if n else 0
-    return {REFERENCE_INFO_TOPIC: [(t0, info)], REFERENCE_TOPIC: list(zip(ref.t_ns.tolist(), body))}
+    return {REFERENCE_INFO_TOPIC: [(t0, info)], REFERENCE_TOPIC: list(zip(ref.t_ns.tolist(), body, strict=True))}
 
 
 def decode_reference(body: Sequence[bytes], info: pb.ReferenceInfo, source: str = "") -> Reference:

@@ -56,7 +56,8 @@ class Provenance:
     inputs: tuple[dict[str, str], ...] = ()
     kinlog_version: str = kinlog.__version__
     python: str = field(default_factory=lambda: platform.python_version())
-    command: str = field(default_factory=lambda: " ".join(Path(a).name if i == 0 else a for i, a in enumerate(sys.argv)))
+    command: str = field(
+        default_factory=lambda: " ".join(Path(a).name if i == 0 else a for i, a in enumerate(sys.argv)))
     resolved: dict[str, Any] = field(default_factory=dict)
 
     @property

@@ -138,7 +138,8 @@ class Recording:
         try:
             return Provenance.from_metadata(rec)
         except (ValueError, TypeError) as err:
-            log.warning("%s: provenance record unreadable (%s); treating the file as without provenance", self.path, err)
+            log.warning("%s: provenance record unreadable (%s); treating the file as without provenance",
+                        self.path, err)
             return None
 
     def summary_record(self) -> dict[str, Any]:
@@ -164,7 +165,8 @@ class Recording:
             raise InputError(f"{self.path}: no channel {topic}")
         want = codec.SCHEMA_BY_KIND[kind]
         if ch.encoding != "protobuf" or ch.schema != want:
-            msg = f"{self.path}: channel {topic} has schema {ch.schema or '<none>'!r} ({ch.encoding}), expected {want!r}"
+            msg = (f"{self.path}: channel {topic} has schema {ch.schema or '<none>'!r} ({ch.encoding}), "
+                   f"expected {want!r}")
             raise SchemaError(msg)
         if ch.count == 0:
             raise EmptyInputError(f"{self.path}: channel {topic} is empty")
@@ -209,7 +211,8 @@ def _parse(cls: Any, data: bytes, path: Path, topic: str) -> Any:
         return cls.FromString(data)
     except Exception as err:  # protobuf's DecodeError has no stable import path
         if type(err).__name__ == "DecodeError":
-            raise SchemaError(f"{path}: a message on {topic} does not decode as {cls.DESCRIPTOR.full_name} ({err})") from err
+            msg = f"{path}: a message on {topic} does not decode as {cls.DESCRIPTOR.full_name} ({err})"
+            raise SchemaError(msg) from err
         raise
 
 
@@ -286,7 +289,8 @@ def read_infos(src: str | Path | Recording) -> dict[str, SensorInfo]:
     return {s: codec.decode_info(msgs[codec.info_topic(s)][0]) for s in names}
 
 
-def read_skeletons(src: str | Path | Recording, prefix: str, sensors: Iterable[str] | None = None) -> dict[str, Skeletons]:
+def read_skeletons(src: str | Path | Recording, prefix: str,
+                   sensors: Iterable[str] | None = None) -> dict[str, Skeletons]:
     """``/<prefix>/<sensor>/body`` channels (prefix ``clean`` or ``aligned``)."""
     rec = _open(src)
     names = list(sensors) if sensors is not None else rec.sensors(prefix)

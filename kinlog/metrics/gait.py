@@ -306,7 +306,8 @@ def autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
     return out
 
 
-def dominant_period(x: np.ndarray, dt: float, lo_s: float = STRIDE_MIN_S, hi_s: float = STRIDE_MAX_S) -> tuple[float, float]:
+def dominant_period(x: np.ndarray, dt: float, lo_s: float = STRIDE_MIN_S,
+                    hi_s: float = STRIDE_MAX_S) -> tuple[float, float]:
     """(period s, autocorrelation there) of the highest autocorrelation peak with lag in [lo_s, hi_s].
 
     ``x`` uniformly sampled at ``dt`` seconds. (NaN, NaN) when there is no peak in the range.

@@ -176,8 +176,8 @@ def stride_table(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, valid: n
             stance = 100.0 * (int(inside[0]) - a) / (b - a) if inside.size else np.nan
             k = flex[s][(t >= a) & (t < b)]
             ok = np.isfinite(k)
-            rng_k, peak = (float(k[ok].max() - k[ok].min()), float(k[ok].max())) if k.size >= 3 and ok.mean() >= MIN_COVER \
-                else (np.nan, np.nan)
+            rng_k, peak = ((float(k[ok].max() - k[ok].min()), float(k[ok].max()))
+                           if k.size >= 3 and ok.mean() >= MIN_COVER else (np.nan, np.nan))
             rows.append((s, a, b, {
                 "stride_time_s": d, "step_time_s": step_t, "cadence_steps_per_min": 120.0 / d,
                 "step_length_m": float(rel @ axes.forward), "step_width_m": float(abs(rel @ axes.lateral)),

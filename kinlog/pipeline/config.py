@@ -288,7 +288,7 @@ def _coerce(value: Any, hint: Any, key: str, source: str) -> Any:
         if origin is tuple and args and not (len(args) == 2 and args[1] is Ellipsis):
             if len(value) != len(args):
                 raise bad(f"an array of {len(args)} values")
-            items = [_coerce(v, a, f"{key}[{i}]", source) for i, (v, a) in enumerate(zip(value, args))]
+            items = [_coerce(v, a, f"{key}[{i}]", source) for i, (v, a) in enumerate(zip(value, args, strict=True))]
         else:
             elem = args[0] if args else Any
             items = [_coerce(v, elem, f"{key}[{i}]", source) for i, v in enumerate(value)]

@@ -167,7 +167,8 @@ def _check_session_folder(sdir: Path) -> None:
     if not sdir.is_dir():
         raise InputError(f"{sdir}: session folder not found (give the folder that holds {RAW})")
     if not (sdir / RAW).is_file():
-        raise InputError(f"{sdir}: no {RAW} in the session folder (make one with kinlog simulate, kinlog import or kinlog merge)")
+        raise InputError(f"{sdir}: no {RAW} in the session folder "
+                         "(make one with kinlog simulate, kinlog import or kinlog merge)")
 
 
 def run_steps(

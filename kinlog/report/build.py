@@ -205,13 +205,15 @@ def reported_mask(cleaned: Skeletons, initial: Skeletons | None) -> np.ndarray:
     From the initial (passthrough) data when it has the same frames, else reason != MISSING
     (which a cleaner's UNUSABLE_JOINT overwrites).
     """
-    if initial is not None and np.array_equal(initial.t_ns, cleaned.t_ns) and initial.valid.shape == cleaned.valid.shape:
+    if (initial is not None and np.array_equal(initial.t_ns, cleaned.t_ns)
+            and initial.valid.shape == cleaned.valid.shape):
         return initial.valid.copy()
     return cleaned.reason != Reason.MISSING
 
 
 def outlier_shares(sk: Skeletons, reported: np.ndarray | None = None,
-                   counts: Mapping[str, Mapping[str, int]] | None = None) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
+                   counts: Mapping[str, Mapping[str, int]] | None = None,
+                   ) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
     """(share float64 (n_joints,), unusable bool (n_joints,), why-NaN per joint) of a cleaned series.
 
     share = joint-frames rejected as outliers (any ``OUTLIER_REASONS``) / joint-frames the
@@ -310,7 +312,7 @@ def _try(sess: _Session, name: str, fn: Callable[[], Any]) -> Any:
 def _load(session_dir: Path) -> _Session:
     sess = _Session(session_dir, [], [])
     paths = {k: session_dir / v for k, v in FILES.items()}
-    for k, p in paths.items():
+    for p in paths.values():
         if not p.exists():
             sess.missing.append(f"{p.name}: file not found")
     if paths["raw"].exists():
@@ -371,7 +373,9 @@ def _paper_params(method: str) -> Any:
     return fp(method=method)
 
 
-def _settings(sess: _Session, nulls: _Nulls) -> tuple[dict[str, Skeletons | None], dict[str, dict[str, Skeletons] | None], dict[str, Any], dict[str, Skeletons] | None]:
+def _settings(sess: _Session, nulls: _Nulls) -> tuple[dict[str, Skeletons | None],
+                                                      dict[str, dict[str, Skeletons] | None], dict[str, Any],
+                                                      dict[str, Skeletons] | None]:
     """(method -> fused series, method -> its aligned inputs, method -> fuse params, initial per sensor)."""
     fused: dict[str, Skeletons | None] = dict.fromkeys(METHODS)
     inputs: dict[str, dict[str, Skeletons] | None] = dict.fromkeys(METHODS)
@@ -494,8 +498,8 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
             # which cross-view rule decided how many samples, and its calls (docs/clean.md)
             got = cv_rules.get(s, {})
             c["cross_view_rules"] = {r: {k: (int(got[r][k]) if r in got else nulls.val(
-                None, f"{path}.cross_view_rules.{r}.{k}", "no cross-view pass in clean.mcap")) for k in ("decided", "calls")}
-                for r in CROSS_VIEW_RULES}
+                None, f"{path}.cross_view_rules.{r}.{k}", "no cross-view pass in clean.mcap"))
+                for k in ("decided", "calls")} for r in CROSS_VIEW_RULES}
             if has_truth:
                 c["joint_rmse_m"] = _rmse_vs_truth(sess.truth, cleaned, s, s, f"{path}.joint_rmse_m", nulls,
                                                    mirrored=_mirrored_frames(sess.truth, cleaned))
@@ -630,7 +634,8 @@ def _loo(m: str, inputs: Mapping[str, Skeletons] | None, targets: Mapping[str, S
     return nulls.val(res.rmse_m, key, "no sensor had a tracked, kept joint the others' fusion covered"), per
 
 
-def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls, reported: Mapping[str, np.ndarray]) -> dict[str, Any]:
+def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls,
+                   reported: Mapping[str, np.ndarray]) -> dict[str, Any]:
     truth = sess.truth
     assert truth is not None
     out: dict[str, Any] = {"outliers": {"precision": None, "recall": None, "per_sensor": {}},
@@ -670,8 +675,10 @@ def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls, reported: Map
                 "recall": nulls.val(sc.recall, f"{ps}.recall", "no injected gross fault"),
                 "strict_precision": nulls.val(st.precision, f"{ps}.strict_precision", "no outlier called"),
                 "strict_recall": nulls.val(st.recall, f"{ps}.strict_recall", "no gross joint-frame"),
-                "usable_precision": nulls.val(su.precision, f"{ps}.usable_precision", "no outlier called on usable joints"),
-                "usable_recall": nulls.val(su.recall, f"{ps}.usable_recall", "no injected gross fault on usable joints"),
+                "usable_precision": nulls.val(su.precision, f"{ps}.usable_precision",
+                                              "no outlier called on usable joints"),
+                "usable_recall": nulls.val(su.recall, f"{ps}.usable_recall",
+                                           "no injected gross fault on usable joints"),
                 "tp": sc.tp, "fp": sc.fp, "fn": sc.fn,
             }
         o = out["outliers"]

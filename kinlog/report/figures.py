@@ -1,7 +1,7 @@
 """The report's PNG figures (matplotlib, Agg backend: no display needed).
 
-- ``report_knee_angle.png``: left knee flexion (clinical convention) over time, one panel per method, as the paper's Fig. 4
-  (a: the reference sensor's initial data; then AWF, RO+AF, RO+AWF, kinlog);
+- ``report_knee_angle.png``: left knee flexion (clinical convention) over time, one panel per method, as
+  the paper's Fig. 4 (a: the reference sensor's initial data; then AWF, RO+AF, RO+AWF, kinlog);
 - ``report_bone_spread.png``: standard deviation of the Table I bones per method (grouped bars, cm);
 - ``report_weights.png``: the kinlog fusion's weight of each sensor over time (mean over joints, and
   for the left knee);
@@ -118,7 +118,8 @@ def weights_figure(rep: Report, path: Path) -> bool:
         axes[0].plot(t, mean, lw=0.8, label=s)
         if knee is not None:
             axes[1].plot(t, w.weights[:, i, knee], lw=0.8, label=s)
-    axes[0].set_title("kinlog fusion: mean weight of each sensor over the joints it contributes", fontsize=9, loc="left")
+    axes[0].set_title("kinlog fusion: mean weight of each sensor over the joints it contributes",
+                      fontsize=9, loc="left")
     axes[1].set_title("weight of each sensor for the left knee", fontsize=9, loc="left")
     for ax in axes:
         ax.set_ylabel("weight")

@@ -76,7 +76,8 @@ def table1(data: dict[str, Any]) -> Table:
         for m in METHODS:
             row.append(c.cell(f"methods.{m}.bone_length_std_m.{bone}", 100.0))
         t.rows.append(row)
-    t.notes.append("'\\' = more than 1/3 of this sensor's samples of a joint of the bone are outliers (paper's Table I).")
+    t.notes.append("'\\' = more than 1/3 of this sensor's samples of a joint of the bone are outliers "
+                   "(paper's Table I).")
     return c.finish(t)
 
 
@@ -131,7 +132,8 @@ def table2(data: dict[str, Any]) -> Table:
 def table_gait(data: dict[str, Any]) -> Table:
     t = _method_table(data, "Accuracy and gait (beyond the paper)", _GAIT)
     t.notes.append("'-' = not defined for a single sensor's data (or for the truth itself)."
-                   + (" 'truth' = the simulator's true joints on the reference timeline." if "truth" in t.columns else ""))
+                   + (" 'truth' = the simulator's true joints on the reference timeline."
+                      if "truth" in t.columns else ""))
     return t
 
 
@@ -139,7 +141,8 @@ def table_sensors(data: dict[str, Any]) -> Table:
     has_truth = data["session"].get("has_truth")
     cols = ["Sensor", "coverage RO (%)", "max outlier share (%)", "unusable joints"]
     if has_truth:
-        cols += ["joint RMSE RO (cm)", "calib. rotation err (deg)", "calib. translation err (cm)", "clock offset err (ms)"]
+        cols += ["joint RMSE RO (cm)", "calib. rotation err (deg)", "calib. translation err (cm)",
+                 "clock offset err (ms)"]
     t = Table("Sensors", cols)
     c = _Cells(data)
     for s, e in data.get("sensors", {}).items():

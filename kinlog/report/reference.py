@@ -62,7 +62,8 @@ def read_reference_file(path: Path) -> ReferenceSeries:
     try:
         from kinlog.io import read_reference  # type: ignore[attr-defined]
     except ImportError as err:
-        raise InputError(f"{path}: this kinlog has no reader for /reference channels (kinlog.io.read_reference)") from err
+        msg = f"{path}: this kinlog has no reader for /reference channels (kinlog.io.read_reference)"
+        raise InputError(msg) from err
     got = read_reference(path)
     source = path.name
     if isinstance(got, tuple):

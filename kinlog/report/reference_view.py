@@ -66,7 +66,8 @@ def stride_tables(data: dict[str, Any], table_cls: Any) -> list[Any]:
         for _c, st in cols:
             e = lookup(st, "parameters", p) or {}
             m, sd = e.get("mean"), e.get("sd")
-            row.append("n/a" if m is None else _fmt(m, scale, fmt) + (f" +- {_fmt(sd, scale, fmt)}" if sd is not None else ""))
+            row.append("n/a" if m is None
+                       else _fmt(m, scale, fmt) + (f" +- {_fmt(sd, scale, fmt)}" if sd is not None else ""))
         t.rows.append(row)
     t.rows.append(["Strides"] + [str(lookup(st, "n_strides")) if st else "n/a" for _c, st in cols])
     t.notes.append("Heel strike / toe off: the foot farthest ahead of / behind the pelvis (Zeni et al. 2008), on "

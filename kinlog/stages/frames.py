@@ -105,7 +105,7 @@ def _stance(p: np.ndarray, ok: np.ndarray, up: np.ndarray, d0: float, prm: LabFr
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """(start, stop) of the runs of True in a bool (n,) array."""
     d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
 
 
 def _stance_velocity(p: np.ndarray, stance: np.ndarray, min_run: int) -> tuple[np.ndarray, np.ndarray]:

@@ -84,7 +84,8 @@ def _num(v: float) -> float | None:
 
 def rig_document(pool: RigPool, sources: list[dict[str, str]], params: PoolParams) -> dict[str, Any]:
     """The calibration JSON (docs/align.md) of a pooled rig, with the pool's diagnostics."""
-    cals = {pool.reference: Calibration(pool.reference, pool.reference, RigidTransform.identity(), np.array([]), "identity")}
+    cals = {pool.reference: Calibration(pool.reference, pool.reference, RigidTransform.identity(), np.array([]),
+                                        "identity")}
     for s, p in pool.sensors.items():
         cals[s] = Calibration(s, pool.reference, p.fit.transform, np.array([]), f"pooled-tls-{params.rigid.robust}",
                               n_pairs=p.fit.n_pairs,

@@ -96,8 +96,8 @@ def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | 
         for r in raws.values():
             if not has_joint(r.joint_set, viz_joint):
                 msg = (f"--joint {viz_joint!r}: not a joint of {r.joint_set.name} ({rec.path}, {r.sensor}); "
-                       f"name it as the joint set does ({', '.join(r.joint_set.joints[:3])}, ...) or joint-set-neutrally "
-                       "(knee_left, pelvis)")
+                       f"name it as the joint set does ({', '.join(r.joint_set.joints[:3])}, ...) or "
+                       "joint-set-neutrally (knee_left, pelvis)")
                 raise ParameterError(msg)
         if raws:
             viz_joint = joint_name(next(iter(raws.values())).joint_set, viz_joint)

@@ -85,8 +85,9 @@ def log_simulation(result: SimResult, rrd_path: str | Path, session_id: str,
             uv = np.stack([W / 2 - FX * pos[..., 0] / z, H / 2 - FX * pos[..., 1] / z], -1)
             rec.send_columns(
                 f"/raw/{s}/camera/joints", indexes=out.indexes(t),
-                columns=rr.Points2D.columns(positions=uv[valid].astype(np.float32), colors=colors[valid],
-                                            radii=np.where(gross, 5.0, 2.5)[valid].astype(np.float32)).partition(lengths),
+                columns=rr.Points2D.columns(
+                    positions=uv[valid].astype(np.float32), colors=colors[valid],
+                    radii=np.where(gross, 5.0, 2.5)[valid].astype(np.float32)).partition(lengths),
             )
             out.send_scalars(f"/raw/gross_joints/{s}", t, gross.sum(axis=1).astype(float), color=color, name=s)
         out.rec.send_blueprint(stage_blueprint(), make_active=False, make_default=True)

@@ -168,11 +168,15 @@ def test_bad_trc_files(tmp_path, session):
     lines = _good_trc(tmp_path, session)
     cases = {
         "truncated.trc": (lines[:40], r"truncated.trc:\d+: 34 data rows, NumFrames says 300 \(truncated"),
-        "short_row.trc": (lines[:10] + [lines[10].rsplit("\t", 3)[0]] + lines[11:], r"short_row.trc:11: 74 fields, expected 77"),
-        "text.trc": (lines[:8] + ["1\t0.1\t" + "\t".join(["abc"] * 75)] + lines[9:], r"text.trc:9: a field is not a number"),
+        "short_row.trc": (lines[:10] + [lines[10].rsplit("\t", 3)[0]] + lines[11:],
+                          r"short_row.trc:11: 74 fields, expected 77"),
+        "text.trc": (lines[:8] + ["1\t0.1\t" + "\t".join(["abc"] * 75)] + lines[9:],
+                     r"text.trc:9: a field is not a number"),
         "header.trc": (["hello"] + lines[1:], r"header.trc:1: not a TRC file"),
-        "names.trc": (lines[:3] + ["Frame#\tTime\tA\t\t\tB"] + lines[4:], r"names.trc:4: 2 marker names, NumMarkers says 25"),
-        "units.trc": (lines[:2] + [lines[2].replace("\tm\t", "\tinch\t")] + lines[3:], r"units.trc:3: unknown Units 'inch'"),
+        "names.trc": (lines[:3] + ["Frame#\tTime\tA\t\t\tB"] + lines[4:],
+                      r"names.trc:4: 2 marker names, NumMarkers says 25"),
+        "units.trc": (lines[:2] + [lines[2].replace("\tm\t", "\tinch\t")] + lines[3:],
+                      r"units.trc:3: unknown Units 'inch'"),
     }
     for name, (content, msg) in cases.items():
         p = tmp_path / name
@@ -213,7 +217,8 @@ def test_unknown_markers_and_bad_maps(tmp_path):
     m.write_text('joint_set = "kinect_v2"\n[joints]\nKneeLeft = ["Sub_LASIQ"]\nHipLeft = [["LKNEQ", "LHJCQ"]]\n')
     ref, s = read_mocap(tmp_path / "odd.trc", marker_map=m)
     assert s["joints"] == {"HipLeft": "LKNEQ+LHJCQ", "KneeLeft": "Sub_LASIQ"} and s["marker_map"] == str(m)
-    for body, exc, msg in (("joint_set = 'kinect_v2'\n[joints]\nElbowMiddle = ['A']\n", SchemaError, "no joint 'ElbowMiddle'"),
+    for body, exc, msg in (("joint_set = 'kinect_v2'\n[joints]\nElbowMiddle = ['A']\n", SchemaError,
+                            "no joint 'ElbowMiddle'"),
                            ("joint_set = 'kinect_v9'\n[joints]\nHead = ['A']\n", SchemaError, "unknown joint set"),
                            ("[joints\n", FormatError, "not valid TOML"),
                            ("joint_set = 'kinect_v2'\n", FormatError, r"needs a \[joints\] table"),

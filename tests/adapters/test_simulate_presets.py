@@ -93,4 +93,5 @@ def test_cli_presets(tmp_path) -> None:
     assert list(read_raw(out)) == ["kinect1", "kinect2"]
     bad = subprocess.run([sys.executable, "-m", "kinlog.cli", "simulate", "-o", str(tmp_path / "b.mcap"),
                           "--rig", "ring"], capture_output=True, text=True)
-    assert bad.returncode == 1 and bad.stderr.startswith("error: --rig: unknown preset") and not (tmp_path / "b.mcap").exists()
+    assert bad.returncode == 1 and bad.stderr.startswith("error: --rig: unknown preset")
+    assert not (tmp_path / "b.mcap").exists()

@@ -26,15 +26,17 @@ def same(a: Any, b: Any, where: str = "result") -> None:
     """Assert two reader results are identical (NaN equal to NaN, arrays bit for bit)."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         a, b = np.asarray(a), np.asarray(b)
-        assert a.shape == b.shape and a.dtype == b.dtype, f"{where}: shape/dtype {a.shape} {a.dtype} != {b.shape} {b.dtype}"
+        assert a.shape == b.shape and a.dtype == b.dtype, \
+            f"{where}: shape/dtype {a.shape} {a.dtype} != {b.shape} {b.dtype}"
         assert a.tobytes() == b.tobytes(), f"{where}: values differ"
     elif isinstance(a, dict):
-        assert isinstance(b, dict) and list(a) == list(b), f"{where}: keys {list(a)} != {list(b) if isinstance(b, dict) else b}"
+        assert isinstance(b, dict) and list(a) == list(b), \
+            f"{where}: keys {list(a)} != {list(b) if isinstance(b, dict) else b}"
         for k in a:
             same(a[k], b[k], f"{where}[{k!r}]")
     elif isinstance(a, (list, tuple)):
         assert isinstance(b, (list, tuple)) and len(a) == len(b), f"{where}: lengths differ"
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             same(x, y, f"{where}[{i}]")
     elif hasattr(a, "__dataclass_fields__"):
         assert type(a) is type(b), f"{where}: {type(a).__name__} != {type(b).__name__}"
@@ -96,7 +98,8 @@ def azure_seed(_folder: Path) -> bytes:
     frames = []
     for i in range(8):
         pos = np.round(rng.normal(0, 300, size=(32, 3)) + [0, 0, 2500], 3)
-        body = {"body_id": 1, "joint_positions": pos.tolist(), "joint_orientations": np.round(rng.normal(size=(32, 4)), 4).tolist(),
+        body = {"body_id": 1, "joint_positions": pos.tolist(),
+                "joint_orientations": np.round(rng.normal(size=(32, 4)), 4).tolist(),
                 "confidence_level": [int(c) for c in rng.integers(0, 4, size=32)]}
         frames.append({"bodies": [body], "frame_id": i, "num_bodies": 1, "timestamp_usec": 200_000 + 33_333 * i})
     doc = {"bone_list": [list(b) for b in AZURE_KINECT.bones], "frames": frames,

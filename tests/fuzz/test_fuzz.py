@@ -26,5 +26,6 @@ def test_fuzz_target(name, seeds_folder, tmp_path):
     if name == "ntu" and not NTU.exists():
         pytest.skip(f"{NTU} not present")
     seed = target.seed(seeds_folder)
-    failures, n = run_cases(target, seed, tmp_path, cases_from_env(CI_CASES), rng_seed=zlib.crc32(name.encode()) + int(os.environ.get("KINLOG_FUZZ_SEED", 0)))
+    failures, n = run_cases(target, seed, tmp_path, cases_from_env(CI_CASES),
+                            rng_seed=zlib.crc32(name.encode()) + int(os.environ.get("KINLOG_FUZZ_SEED", 0)))
     assert not failures, f"{len(failures)} of {n} cases failed:\n" + "\n".join(failures[:5])

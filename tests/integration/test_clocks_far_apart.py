@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -28,6 +29,7 @@ REPO = Path(__file__).resolve().parents[2]
 DEFAULT = str(REPO / "pipelines" / "default.toml")
 SEED, SECONDS = 21, 30.0
 REF = "kinect3"
+log = logging.getLogger(__name__)
 # device clocks: each camera's own, started at its power-on (relative to the reference's)
 DEVICE_S = {"kinect1": 37.3, "kinect2": -123.4, "kinect3": 0.0, "kinect4": 398.1, "kinect5": -251.7}
 # host clocks of PCs without NTP: minutes apart
@@ -75,7 +77,7 @@ def _clock_errors_ms(session: Path, truth, stamps: dict[str, np.ndarray]) -> dic
     tr = dataclasses.replace(truth, host_t_ns=stamps)
     cals = read_calibrations(session / "aligned.mcap")
     out = {s: clock_offset_error_s(tr, c, stamps[s]) * 1e3 for s, c in cals.items() if s != REF}
-    print(f"clock errors ms {session.parent.name}: " + ", ".join(f"{s} {e:+.2f}" for s, e in sorted(out.items())))
+    log.info("clock errors ms %s: %s", session.parent.name, ", ".join(f"{s} {e:+.2f}" for s, e in sorted(out.items())))
     return out
 
 
@@ -86,7 +88,7 @@ def _fused_rms_m(a: Path, b: Path) -> float:
     assert ok.sum() >= 0.95 * max(fa.valid.sum(), fb.valid.sum())  # the same joint-frames fused
     d = np.linalg.norm(fa.positions - fb.positions, axis=2)[ok]
     rms = float(np.sqrt(np.mean(d ** 2)))
-    print(f"fused RMS difference {a.name} vs {b.name}: {rms * 1000:.2f} mm")
+    log.info("fused RMS difference %s vs %s: %.2f mm", a.name, b.name, rms * 1000)
     return rms
 
 

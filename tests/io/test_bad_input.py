@@ -99,7 +99,7 @@ def test_cli_bad_inputs_one_line_nonzero(tmp_path, good):
                          (trunc, "truncated")):
         r = _kinlog("info", str(path))
         assert r.returncode != 0
-        lines = [l for l in r.stderr.splitlines() if l.strip()]
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert len(lines) == 1 and lines[0].startswith("error: ") and str(path) in lines[0] and needle in lines[0]
         assert "Traceback" not in r.stderr
 

@@ -190,14 +190,14 @@ def test_no_writer_replaces_a_raw_recording_or_another_stages_output(tmp_path, r
         out.write_skeletons("clean", sk)
     before = {p.name: p.read_bytes() for p in (tmp_path / "S2").iterdir()}
     for target in ("raw.mcap", "clean.mcap"):
-        with pytest.raises(OutputError, match=target):  # an export, a report, an .rrd: anything not the stage
-            with atomic_path(tmp_path / "S2" / target) as tmp:
-                tmp.write_text("csv")
+        # an export, a report, an .rrd: anything not the stage
+        with pytest.raises(OutputError, match=target), atomic_path(tmp_path / "S2" / target) as tmp:
+            tmp.write_text("csv")
         with pytest.raises(OutputError, match=target):
             atomic_write_text(tmp_path / "S2" / target, "x")
-    with pytest.raises(OutputError, match="output of `clean`.*align may not replace it"):  # whatever its name
-        with McapOut(tmp_path / "S2" / "clean.mcap", Provenance("align", "s1")) as out:
-            pass
+    with (pytest.raises(OutputError, match="output of `clean`.*align may not replace it"),  # whatever its name
+          McapOut(tmp_path / "S2" / "clean.mcap", Provenance("align", "s1")) as out):
+        pass
     assert {p.name: p.read_bytes() for p in (tmp_path / "S2").iterdir() if not p.name.startswith(".")} == before
     with McapOut(tmp_path / "S2" / "clean.mcap", Provenance("clean", "s1")) as out:  # a stage re-makes its own
         out.write_skeletons("clean", sk)

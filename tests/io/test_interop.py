@@ -19,7 +19,8 @@ from mcap_protobuf.decoder import DecoderFactory
 assert "kinlog" not in sys.modules
 out = {}
 with open(sys.argv[1], "rb") as fh:
-    for schema, channel, message, decoded in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+    reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+    for schema, channel, message, decoded in reader.iter_decoded_messages():
         if channel.topic.endswith("/body"):
             b = decoded.bodies[0] if decoded.bodies else None
             out.setdefault(channel.topic, []).append(list(b.position)[:3] if b else None)

@@ -36,20 +36,18 @@ def test_provenance_recorded(tmp_path, rng):
 
 def test_crash_leaves_no_file_and_keeps_old(tmp_path, rng):
     target = tmp_path / "clean.mcap"
-    with pytest.raises(RuntimeError):
-        with McapOut(target, Provenance("clean", "s")) as out:
-            out.write_raw(make_raw("kinect1", 5, rng))
-            raise RuntimeError("boom")
+    with pytest.raises(RuntimeError), McapOut(target, Provenance("clean", "s")) as out:
+        out.write_raw(make_raw("kinect1", 5, rng))
+        raise RuntimeError("boom")
     assert not target.exists()
     assert list(tmp_path.iterdir()) == []
     # an existing stage output survives a failed rewrite byte for byte
     with McapOut(target, Provenance("clean", "s")) as out:
         out.write_raw(make_raw("kinect1", 5, rng))
     before = target.read_bytes()
-    with pytest.raises(RuntimeError):
-        with McapOut(target, Provenance("clean", "s")) as out:
-            out.write_raw(make_raw("kinect1", 7, rng))
-            raise RuntimeError("boom")
+    with pytest.raises(RuntimeError), McapOut(target, Provenance("clean", "s")) as out:
+        out.write_raw(make_raw("kinect1", 7, rng))
+        raise RuntimeError("boom")
     assert target.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["clean.mcap"]
 

@@ -71,7 +71,8 @@ def test_skeletons_roundtrip_property(tmp_path_factory, n, data):
     pos[(special > 0.07) & (special < 0.08)] = -0.0
     sk = Skeletons(
         sensor="kinect4", t_ns=np.sort(rng.integers(0, 2**62, n)).astype(np.int64), positions=pos,
-        valid=(rng.random((n, 25)) < 0.8) & np.isfinite(pos).all(axis=2), reason=rng.integers(0, 12, (n, 25)).astype(np.uint8),
+        valid=(rng.random((n, 25)) < 0.8) & np.isfinite(pos).all(axis=2),
+        reason=rng.integers(0, 12, (n, 25)).astype(np.uint8),
         state=rng.integers(0, 3, (n, 25)).astype(np.uint8), correction=rng.integers(0, 16, n).astype(np.uint8),
         body_id=rng.integers(0, 2**63, n, dtype=np.uint64), frame="kinect3",
     )

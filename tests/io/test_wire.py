@@ -20,7 +20,7 @@ def test_varint_matches_protobuf():
 
 def test_layout_bytes_are_what_protobuf_parses(rng):
     raw = make_raw("kinect2", 12, rng, bodies=2)
-    for (t, data), f in zip(codec.encode_raw(raw), range(raw.n_frames)):
+    for (t, data), f in zip(codec.encode_raw(raw), range(raw.n_frames), strict=True):
         m = pb.BodyFrame.FromString(data)
         assert m.host_time_ns == t == raw.t_ns[f] and m.device_time_ns == raw.device_t_ns[f]
         assert len(m.bodies) == raw.body_count[f]

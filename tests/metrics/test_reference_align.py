@@ -25,7 +25,8 @@ from kinlog.types import RigidTransform, Skeletons
 
 JS = KINECT_V2
 R_CAM = Rotation.from_euler("xyz", [-90, 0, 90], degrees=True).as_matrix()
-LAB = RigidTransform(Rotation.from_euler("zyx", [20.0, 5.0, -8.0], degrees=True).as_matrix(), np.array([0.5, 1.0, -2.0]))
+LAB = RigidTransform(Rotation.from_euler("zyx", [20.0, 5.0, -8.0], degrees=True).as_matrix(),
+                     np.array([0.5, 1.0, -2.0]))
 OFFSET_NS = 213_000_000
 
 

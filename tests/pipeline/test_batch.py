@@ -102,7 +102,8 @@ def test_metrics_and_comparison_by_hand(tmp_path: Path) -> None:
                res("s3", **{"RO+AF": 0.01, "RO+AWF": 0.01, "kinlog": 0.02}),
                {"name": "s4", "status": "failed", "metrics": {}}]
     cmp = compare_methods(results)["joint_rmse_m"]
-    assert cmp["kinlog"]["wins"] == 2 and cmp["RO+AF"]["wins"] == 1 and cmp["RO+AWF"]["wins"] == 1  # s3, a tie shared with RO+AF
+    # s3, a tie shared with RO+AF
+    assert cmp["kinlog"]["wins"] == 2 and cmp["RO+AF"]["wins"] == 1 and cmp["RO+AWF"]["wins"] == 1
     assert cmp["kinlog"]["mean"] == pytest.approx(0.04 / 3) and cmp["kinlog"]["median"] == 0.01
     assert cmp["RO+AF"]["values"] == {"s1": 0.03, "s2": 0.02, "s3": 0.01}
     claims = {c["claim"]: c for c in check_claims({"joint_rmse_m": cmp})}

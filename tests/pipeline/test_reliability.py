@@ -72,9 +72,8 @@ def test_second_run_on_a_locked_session_refuses(tmp_path, monkeypatch, capsys):
 
 def test_lock_held_in_this_process_refuses_too(tmp_path):
     s = make_session(tmp_path / "s", seed=3)
-    with session_lock(s):
-        with pytest.raises(OutputError, match=f"pid {os.getpid()}"):
-            run_session(load_pipeline(PIPELINES["paper"]), s, tasks=TASKS)
+    with session_lock(s), pytest.raises(OutputError, match=f"pid {os.getpid()}"):
+        run_session(load_pipeline(PIPELINES["paper"]), s, tasks=TASKS)
     run_session(load_pipeline(PIPELINES["paper"]), s, tasks=TASKS)
 
 
@@ -93,7 +92,8 @@ def _with(pl, stage: str, sub: str | None, **changes):
     (("clean", "kmeans", {"k": 100000}), r"\[clean.kmeans\] k = 100000.*below the frames.*has 2\d\d"),
     (("align", None, {"reference": "kinect9"}), r"\[align\] reference = 'kinect9'.*kinect1 \(\d+ frames\)"),
     # a name of no joint set: refused when the pipeline is read (joint names go through the joint sets)
-    (("clean", "region", {"boxes": {"Knee": (-1, 1, -1, 1, 0, 5)}}), r"clean.region.boxes.Knee = .*not a joint of any joint set"),
+    (("clean", "region", {"boxes": {"Knee": (-1, 1, -1, 1, 0, 5)}}),
+     r"clean.region.boxes.Knee = .*not a joint of any joint set"),
     (("fuse", None, {"method": "single", "sensor": "kinect7"}), r"\[fuse\] sensor = 'kinect7'"),
 ])
 def test_pipeline_checked_against_the_data_before_any_write(template, tmp_path, change, match):
@@ -197,8 +197,8 @@ def test_default_pipeline_gives_the_same_bytes_in_two_folders(template, tmp_path
         root = tmp_path / folder
         s = copy_raw(template, root / "S")
         shutil.copy(PIPELINES["default"], root / "default.toml")
-        done = subprocess.run([sys.executable, "-m", "kinlog.cli", "run", str(root / "default.toml"), str(s), "--no-rrd"],
-                              capture_output=True, env=env, cwd=REPO, timeout=600)
+        done = subprocess.run([sys.executable, "-m", "kinlog.cli", "run", str(root / "default.toml"), str(s),
+                               "--no-rrd"], capture_output=True, env=env, cwd=REPO, timeout=600)
         assert done.returncode == 0, done.stderr.decode()
         names = sorted(p.name for p in s.iterdir() if p.suffix in (".mcap", ".md") or p.name == "report.json")
         sums.append({n: _sha(s / n) for n in names})

@@ -41,7 +41,7 @@ _kinlog = run_main
 def named_rig(n: int) -> RigConfig:
     """The simulator's n-sensor layout with the sensors renamed (no kinectN)."""
     rig = RigConfig.paper(n)
-    return replace(rig, sensors=tuple(replace(p, name=nm) for p, nm in zip(rig.sensors, NAMES)))
+    return replace(rig, sensors=tuple(replace(p, name=nm) for p, nm in zip(rig.sensors, NAMES, strict=False)))
 
 
 @pytest.fixture(scope="module")

@@ -73,8 +73,8 @@ def make_truth_and_raws(seed: int = 0, duration_s: float = 8.0, n_sensors: int =
     return w, truth, raws, infos
 
 
-def write_session(folder: Path, seed: int = 0, *, truth: bool = True, stages: tuple[str, ...] = ("clean", "align", "fuse"),
-                  n_sensors: int = 3) -> Path:
+def write_session(folder: Path, seed: int = 0, *, truth: bool = True,
+                  stages: tuple[str, ...] = ("clean", "align", "fuse"), n_sensors: int = 3) -> Path:
     clean_mod = pytest.importorskip("kinlog.stages.clean")
     align_mod = pytest.importorskip("kinlog.stages.align")
     fuse_mod = pytest.importorskip("kinlog.stages.fuse")
@@ -91,7 +91,8 @@ def write_session(folder: Path, seed: int = 0, *, truth: bool = True, stages: tu
     cp = clean_mod.CleanParams()
     cleaned = clean_mod.clean_session(raws, cp)
     clean_p = folder / "clean.mcap"
-    with McapOut(clean_p, Provenance("clean", SID, dataclasses.asdict(cp), "test", (input_record(raw_p, "simulate"),))) as out:
+    prov = Provenance("clean", SID, dataclasses.asdict(cp), "test", (input_record(raw_p, "simulate"),))
+    with McapOut(clean_p, prov) as out:
         for r in cleaned.values():
             out.write_skeletons("clean", r.skeletons)
     if "align" not in stages:
@@ -99,7 +100,8 @@ def write_session(folder: Path, seed: int = 0, *, truth: bool = True, stages: tu
     ap = align_mod.AlignParams()
     al = align_mod.align_session({s: r.skeletons for s, r in cleaned.items()}, ap)
     al_p = folder / "aligned.mcap"
-    with McapOut(al_p, Provenance("align", SID, dataclasses.asdict(ap), "test", (input_record(clean_p, "clean"),))) as out:
+    prov = Provenance("align", SID, dataclasses.asdict(ap), "test", (input_record(clean_p, "clean"),))
+    with McapOut(al_p, prov) as out:
         t0 = int(al.aligned[al.reference].t_ns[0])
         for sk in al.aligned.values():
             out.write_skeletons("aligned", sk)

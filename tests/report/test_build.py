@@ -29,7 +29,8 @@ def test_sensor_rmse_zero_on_truth_and_mirror_aware():
     truth.faults["kinect1"][:] |= np.uint16(Fault.MIRRORED)
     flags = _mirrored_frames(truth, mirrored)
     assert flags.all()
-    assert _rmse_vs_truth(truth, mirrored, "kinect1", "kinect1", "x", nulls, mirrored=flags) == pytest.approx(0.0, abs=1e-9)
+    got = _rmse_vs_truth(truth, mirrored, "kinect1", "kinect1", "x", nulls, mirrored=flags)
+    assert got == pytest.approx(0.0, abs=1e-9)
     # a cleaner that already relabelled says so: then the labels are right again
     fixed = sk.with_(correction=np.full(sk.n_frames, Correction.MIRRORED, np.uint8))
     assert not _mirrored_frames(truth, fixed).any()

@@ -21,7 +21,8 @@ from kinlog.report.reference import ReferenceOptions, read_transform_file
 from kinlog.types import RigidTransform
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "report.md"
-LAB = RigidTransform(Rotation.from_euler("zyx", [35.0, -12.0, 4.0], degrees=True).as_matrix(), np.array([1.4, -0.3, 2.9]))
+LAB = RigidTransform(Rotation.from_euler("zyx", [35.0, -12.0, 4.0], degrees=True).as_matrix(),
+                     np.array([1.4, -0.3, 2.9]))
 CLOCK_NS = 2_500_000_000  # reference clock - true clock
 START_S = 0.3  # the reference recording starts this late: the clock search is not centred on the answer
 
@@ -50,10 +51,12 @@ def _write_session(folder: Path, seed: int, seconds: float, gait: str = "normal"
         al = align_session({s: r.skeletons for s, r in cl.items()}, ap)
         fr = fuse(al.aligned, fp)
     clean_p, al_p = folder / "clean.mcap", folder / "aligned.mcap"
-    with McapOut(clean_p, Provenance("clean", sid, dataclasses.asdict(cp), "test", (input_record(raw_p, "simulate"),))) as out:
+    prov = Provenance("clean", sid, dataclasses.asdict(cp), "test", (input_record(raw_p, "simulate"),))
+    with McapOut(clean_p, prov) as out:
         for r in cl.values():
             out.write_skeletons("clean", r.skeletons)
-    with McapOut(al_p, Provenance("align", sid, dataclasses.asdict(ap), "test", (input_record(clean_p, "clean"),))) as out:
+    prov = Provenance("align", sid, dataclasses.asdict(ap), "test", (input_record(clean_p, "clean"),))
+    with McapOut(al_p, prov) as out:
         for sk in al.aligned.values():
             out.write_skeletons("aligned", sk)
         for cal in al.calibrations.values():
@@ -128,7 +131,8 @@ def test_gait_agreement_of_the_truth_is_near_perfect(reported):
     g = data["reference"]["truth"]["gait_agreement"]
     for p in ("stride_time_s", "cadence_steps_per_min", "knee_flexion_curve_rmse_deg"):
         assert g[p]["icc_2_1"] > 0.95, (p, g[p])
-    assert abs(g["step_width_m"]["mean_diff"]) < 0.002 and g["step_width_m"]["loa_high"] - g["step_width_m"]["loa_low"] < 0.02
+    assert abs(g["step_width_m"]["mean_diff"]) < 0.002
+    assert g["step_width_m"]["loa_high"] - g["step_width_m"]["loa_low"] < 0.02
     assert abs(g["step_length_m"]["mean_diff"]) < 0.005
     assert g["knee_flexion_curve_rmse_deg"]["rmse_mean"] < 1.5
     k = data["reference"]["methods"]["kinlog"]["gait_agreement"]

@@ -78,7 +78,8 @@ def test_issue_minimum_keys(report):
             assert k in e["cleaned"], (s, k)
     assert set(report["methods"]) == set(METHODS)
     for m, e in report["methods"].items():
-        for k in ("bone_length_std_m", "knee_angle_std_deg", "step_width_std_m", "joint_rmse_m", "coverage", "loo_rmse_m"):
+        for k in ("bone_length_std_m", "knee_angle_std_deg", "step_width_std_m", "joint_rmse_m", "coverage",
+                  "loo_rmse_m"):
             assert k in e, (m, k)
             assert e[k] is not None, (m, k, report["null_reasons"])
     t = report["truth"]

@@ -43,7 +43,8 @@ def test_viewer_that_fails_to_start_is_an_error(tmp_path, monkeypatch, viewer):
     monkeypatch.setattr("kinlog.viz.blueprint.rerun_executable", lambda: exe)
     res = CliRunner().invoke(command_app(cli), ["view", str(d)])
     assert isinstance(res.exception, OutputError), res.output
-    assert exe in str(res.exception) and ("status 1" in str(res.exception) or "could not be started" in str(res.exception))
+    msg = str(res.exception)
+    assert exe in msg and ("status 1" in msg or "could not be started" in msg)
 
 
 def test_viewer_that_keeps_running_is_success(tmp_path, monkeypatch):

@@ -523,7 +523,8 @@ def test_calibration_file_formats() -> None:
     with pytest.raises(FormatError, match="sensors.kinect1"):
         parse_calibration({"reference": "kinect3", "sensors": {"kinect1": {"R": np.eye(3).tolist()}}}, "bad.json")
     with pytest.raises(FormatError, match="not orthonormal"):
-        parse_calibration({"reference": "kinect3", "sensors": {"kinect1": {"camera_to_reference": (2 * np.eye(4)).tolist()}}}, "bad.json")
+        parse_calibration({"reference": "kinect3",
+                           "sensors": {"kinect1": {"camera_to_reference": (2 * np.eye(4)).tolist()}}}, "bad.json")
 
 
 def test_calibration_reference_mismatch() -> None:

@@ -11,7 +11,7 @@ from kinlog.stages.align import AlignParams, align_session
 from kinlog.stages.align.reference import choose_reference
 from kinlog.types import Skeletons, TrackingState
 
-T, I = TrackingState.TRACKED, TrackingState.INFERRED
+T, INFERRED = TrackingState.TRACKED, TrackingState.INFERRED
 PERIOD = 33_333_333
 
 
@@ -23,7 +23,7 @@ def sk(name: str, n: int, *, start: int = 0, seen: slice = slice(None), inferred
     st = np.zeros((n, 25), np.uint8)
     st[:, seen] = T
     idx = np.arange(25)[seen][:inferred]
-    st[:, idx] = I
+    st[:, idx] = INFERRED
     return Skeletons.from_positions(name, (start + np.arange(n)) * PERIOD, pos, name, state=st)
 
 
@@ -33,7 +33,8 @@ def test_most_tracked_joint_frames_wins() -> None:
                            "c": sk("c", 100, seen=slice(0, 22))})
     assert ch.name == "a" and ch.tracked == {"a": 2500, "b": 2000, "c": 2200}
     assert ch.candidates == ("a", "b", "c") and ch.overlaps["b"] == {"time": 2, "space": 2}
-    assert ch.rule == "auto: most TRACKED joint-frames (2500) of the 3 sensors overlapping every other in time and space"
+    assert ch.rule == ("auto: most TRACKED joint-frames (2500) of the 3 sensors overlapping every other "
+                       "in time and space")
 
 
 def test_ties_go_to_the_first_name() -> None:

@@ -25,7 +25,7 @@ from kinlog.stages.fuse.params import ConsensusParams, KinlogParams
 from kinlog.stages.fuse.synthetic import SynthSensor, default_mix, rmse, synth_session
 from kinlog.types import Skeletons, TrackingState
 
-T, I = TrackingState.TRACKED, TrackingState.INFERRED
+T, INFERRED = TrackingState.TRACKED, TrackingState.INFERRED
 
 
 def _series(x: np.ndarray, name: str, state: np.ndarray | None = None) -> Skeletons:
@@ -148,7 +148,7 @@ def test_awf_paper_matches_hand_computed_eqs_17_19() -> None:
 def test_confidence_weights_follow_tracking_state() -> None:
     x = np.zeros((1, 1, 3))
     a = {"kinect1": _series(x + [0, 0, 1.0], "kinect1", state=np.array([[T]])),
-         "kinect2": _series(x + [0, 0, 2.0], "kinect2", state=np.array([[I]]))}
+         "kinect2": _series(x + [0, 0, 2.0], "kinect2", state=np.array([[INFERRED]]))}
     r = fuse(a, FuseParams(method="confidence"))
     w = 1.0 / 1.2
     assert r.weights.weights[0, :, 0] == pytest.approx([w, 0.2 * w])
@@ -233,15 +233,15 @@ def test_cross_view_two_sensors() -> None:
     x = np.zeros((1, 2, 1, 3))
     x[0, 1, 0] = [0.5, 0, 0]
     v = np.ones((1, 2, 1), bool)
-    rej, amb = cross_view_check(x, v, np.array([[[T], [I]]], np.uint8), ConsensusParams())
+    rej, amb = cross_view_check(x, v, np.array([[[T], [INFERRED]]], np.uint8), ConsensusParams())
     assert not rej.any() and amb[0, 0]  # default: keep both, flag
     p = ConsensusParams(two_sensors="state")
-    rej, amb = cross_view_check(x, v, np.array([[[T], [I]]], np.uint8), p)
+    rej, amb = cross_view_check(x, v, np.array([[[T], [INFERRED]]], np.uint8), p)
     assert rej[0, :, 0].tolist() == [False, True] and not amb.any()  # worse state loses
     rej, amb = cross_view_check(x, v, np.array([[[T], [T]]], np.uint8), p)
     assert not rej.any() and amb[0, 0]  # no way to tell: keep both, flag
     x[0, 1, 0] = [0.2, 0, 0]  # 20 cm apart: within 2 x 0.15 m, no disagreement
-    rej, amb = cross_view_check(x, v, np.array([[[T], [I]]], np.uint8), p)
+    rej, amb = cross_view_check(x, v, np.array([[[T], [INFERRED]]], np.uint8), p)
     assert not rej.any() and not amb.any()
 
 
@@ -249,7 +249,7 @@ def test_ambiguous_two_sensor_joint_is_marked_inferred() -> None:
     x = np.zeros((2, 1, 3)) + [0, 0, 2.5]
     y = x + [0.6, 0, 0]
     r = fuse({"kinect1": _series(x, "kinect1"), "kinect3": _series(y, "kinect3")}, FuseParams())
-    assert r.fused.valid.all() and (r.fused.state == I).all()
+    assert r.fused.valid.all() and (r.fused.state == INFERRED).all()
     assert r.summary["cross_view"]["ambiguous"] == 2
 
 

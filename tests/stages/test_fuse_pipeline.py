@@ -60,7 +60,8 @@ def test_default_against_truth_on_simulated_sessions(sim_sessions: list) -> None
         r_avg.append(e["kinlog"] / e["average"])
         r_single.append(e["kinlog"] / min(singles))
         r_paper.append(e["awf-paper"] / e["average"])
-        assert coverage(fuse(aligned, FuseParams()).fused) >= coverage(fuse(aligned, FuseParams(method="average")).fused)
+        avg_coverage = coverage(fuse(aligned, FuseParams(method="average")).fused)
+        assert coverage(fuse(aligned, FuseParams()).fused) >= avg_coverage
     assert np.mean(r_avg) < 0.84 and max(r_avg) < 0.88
     assert np.mean(r_single) <= 0.55
     assert np.mean(r_paper) > 1.0  # the paper's estimator is worse than the plain average here
@@ -70,7 +71,7 @@ def test_leave_one_out_shapes_on_simulated_session(sim_sessions: list) -> None:
     aligned, _ = sim_sessions[0]
     loo = fuse_leave_one_out(aligned, FuseParams())
     ref = next(iter(aligned.values()))
-    for s, sk in loo.items():
+    for sk in loo.values():
         assert sk.positions.shape == ref.positions.shape and np.array_equal(sk.t_ns, ref.t_ns)
 
 

@@ -9,12 +9,11 @@ from kinlog.viz.rr import RrdOut
 
 def test_flush_failure_is_raised_and_the_rrd_not_committed(tmp_path, monkeypatch):
     target = tmp_path / "clean.rrd"
-    with pytest.raises(RuntimeError, match="disk gone"):
-        with RrdOut(target, "sid", "clean") as out:
-            def boom() -> None:
-                raise RuntimeError("disk gone")
+    with pytest.raises(RuntimeError, match="disk gone"), RrdOut(target, "sid", "clean") as out:
+        def boom() -> None:
+            raise RuntimeError("disk gone")
 
-            monkeypatch.setattr(out.rec, "flush", boom)
+        monkeypatch.setattr(out.rec, "flush", boom)
     assert list(tmp_path.iterdir()) == []
 
 

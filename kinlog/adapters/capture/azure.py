@@ -50,7 +50,8 @@ class AzureDevice:
             self._device = k.start_device(device_index=self.device_index, config=cfg)
             self._tracker = k.start_body_tracker()
         except Exception as err:  # the SDK raises plain Exceptions; name the device and stop
-            raise DeviceError(f"--device azure: cannot start device {self.device_index} ({err}); {INSTALL_HINT}") from err
+            msg = f"--device azure: cannot start device {self.device_index} ({err}); {INSTALL_HINT}"
+            raise DeviceError(msg) from err
         self._k = k
 
     def frames(self) -> Iterator[FrameSample]:

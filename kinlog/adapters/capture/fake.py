@@ -66,7 +66,7 @@ class FakeDevice:
         self.info = SensorInfo(sensor=self.info.sensor, model="fake", nominal_rate_hz=self.rate_hz,
                                joint_set=js, source=self.info.source)
         if self.log_path is not None:
-            self._log = open(self.log_path, "w", buffering=1)
+            self._log = open(self.log_path, "w", buffering=1)  # noqa: SIM115 - closed by close()
 
     def frames(self) -> Iterator[FrameSample]:
         raw = self._raw

@@ -4,8 +4,9 @@ Unlike ``McapOut`` (atomic: the file appears when complete), this writes straigh
 target so that a crash or a kill leaves everything up to the last flush on disk. Chunks are
 closed and flushed to the OS at least every ``flush_interval_s`` (default 1 s) of data (host
 timestamps) and of wall time, and at 64 kB, so a ``SIGKILL`` loses at most the last second;
-``kinlog recover`` turns the unfinished file into a valid one. Provenance is written at the *start* (so a recovered file still knows its
-session); the summary metadata is added by ``close()``.
+``kinlog recover`` turns the unfinished file into a valid one. Provenance is written at the
+*start* (so a recovered file still knows its session); the summary metadata is added by
+``close()``.
 """
 
 from __future__ import annotations

@@ -179,7 +179,8 @@ class SensorPlacement:
     roll_deg: float = 0.0
 
     def validate(self, where: str) -> None:
-        _require(bool(self.name) and self.name.isidentifier(), f"{where}.name", f"must be a plain name, got {self.name!r}")
+        _require(bool(self.name) and self.name.isidentifier(), f"{where}.name",
+                 f"must be a plain name, got {self.name!r}")
         _finite(f"{where}.azimuth_deg", self.azimuth_deg)
         _finite(f"{where}.distance_m", self.distance_m)
         _require(self.distance_m >= MIN_SENSOR_DISTANCE_M, f"{where}.distance_m",
@@ -301,10 +302,7 @@ class RigConfig:
             raise ParameterError(f"sensors: need at least one sensor (got {n_sensors})")
         if n_sensors == 5:
             return RigConfig()
-        if n_sensors == 1:
-            az = [180.0]
-        else:
-            az = [90.0 + 180.0 * i / (n_sensors - 1) for i in range(n_sensors)]
+        az = [180.0] if n_sensors == 1 else [90.0 + 180.0 * i / (n_sensors - 1) for i in range(n_sensors)]
         placements = tuple(
             SensorPlacement(
                 f"kinect{i + 1}", a, 2.0 + 0.5 * abs(math.sin(math.radians(a - 90.0))),
@@ -434,7 +432,8 @@ class FaultConfig:
                 _require(it[1:] in FAULT_NAMES, "faults", f"unknown fault {it[1:]!r} (known: {', '.join(FAULT_NAMES)})")
                 on.discard(it[1:])
             else:
-                _require(it in FAULT_NAMES, "faults", f"unknown fault {it!r} (known: all, none, {', '.join(FAULT_NAMES)})")
+                _require(it in FAULT_NAMES, "faults",
+                         f"unknown fault {it!r} (known: all, none, {', '.join(FAULT_NAMES)})")
                 on.add(it)
         return FaultConfig(**{n: (n in on) for n in FAULT_NAMES})
 

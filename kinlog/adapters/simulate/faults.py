@@ -238,7 +238,7 @@ def split_runs(rng: np.random.Generator, col: np.ndarray, start: np.ndarray, sto
     oc: list[int] = []
     os_: list[int] = []
     oe: list[int] = []
-    for c, a, b in zip(col.tolist(), start.tolist(), stop.tolist()):
+    for c, a, b in zip(col.tolist(), start.tolist(), stop.tolist(), strict=True):
         k0 = a
         while k0 < b:
             k1 = min(b, k0 + max(1, int(np.ceil(rng.exponential(mean_frames)))))

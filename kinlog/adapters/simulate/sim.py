@@ -267,7 +267,7 @@ def simulate(config: SimConfig | None = None) -> SimResult:
         # -- a passer-by hides the subject's joints behind them (pure geometry, no draws) --------
         passer_world = [pw.joints(true_t[a:b] * 1e-9) for a, b, pw, _ in passers]
         passer_lost = np.zeros(n, dtype=bool)
-        for (a, b, pw, _), pwj in zip(passers, passer_world):
+        for (a, b, pw, _), pwj in zip(passers, passer_world, strict=True):
             hid = fm.hidden_by_other(pose.translation, world[a:b], pwj, pw.subject.height_m, fc.occlusion_margin_m)
             # mostly covered: Kinect loses the body; partly: the covered joints are not given
             gone = hid.mean(axis=1) > 0.5
@@ -302,7 +302,7 @@ def simulate(config: SimConfig | None = None) -> SimResult:
         second_on = np.zeros(n, dtype=bool)
         second_first = np.zeros(n, dtype=bool)
         second_id = np.zeros(n, dtype=np.uint64)
-        for e, ((a, b, pw, first), pwj) in enumerate(zip(passers, passer_world)):
+        for e, ((a, b, _pw, first), pwj) in enumerate(zip(passers, passer_world, strict=True)):
             cam2 = pose.inverse().apply(pwj)
             cam2 = cam2 + rng.standard_normal(cam2.shape) * fc.noise_sigma_m * fc.noise
             vis = in_view(cam2[:, J["SpineBase"]], rig)

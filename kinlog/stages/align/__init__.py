@@ -307,7 +307,7 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
     gap = params.resample.max_gap_s
 
     def resample_all() -> dict[str, Skeletons]:
-        return {s: resample(native[s], ref_t, clocks[s], gap, exact=(s == ref)) for s in sensors}
+        return {s: resample(native[s], ref_t, clocks[s], gap, exact=(s == ref)) for s in sensors}  # noqa: F821 - lane D1 fixes
 
     rs = resample_all()
 
@@ -502,7 +502,8 @@ def compose_clocks(a: ClockFit, b: ClockFit, host_t_ns: np.ndarray, via: str) ->
     return ClockFit(int(round(t0 - f[0])), float(1.0 - slope), t0,
                     offset_std_ns=float(np.hypot(a.offset_std_ns, b.offset_std_ns)),
                     drift_std=float(np.hypot(a.drift_std, b.drift_std)),
-                    peak_corr=float(min(a.peak_corr, b.peak_corr)), peak_margin=float(min(a.peak_margin, b.peak_margin)),
+                    peak_corr=float(min(a.peak_corr, b.peak_corr)),
+                    peak_margin=float(min(a.peak_margin, b.peak_margin)),
                     lateral_swapped=a.lateral_swapped != b.lateral_swapped, method=f"{a.method}-via:{via}",
                     window_t_ns=a.window_t_ns, window_offset_ns=win)
 

@@ -220,7 +220,8 @@ def _finding(sensor: str, names: tuple[str, ...], excluded: set[str], checks: di
                 f"{names[idx[-1]]} disagree with the later sessions beyond their errors {how}; the rig "
                 f"calibration keeps the later pose")
     listed = ", ".join(names[i] for i in idx)
-    return f"{sensor}: its fit in session(s) {listed} disagrees with the other sessions beyond their errors {how}; left out"
+    return (f"{sensor}: its fit in session(s) {listed} disagrees with the other sessions beyond their errors "
+            f"{how}; left out")
 
 
 def pool_sensor(sensor: str, names: tuple[str, ...], pairs: list[Pairs], params: PoolParams) -> SensorPool:
@@ -231,7 +232,7 @@ def pool_sensor(sensor: str, names: tuple[str, ...], pairs: list[Pairs], params:
     """
     rp = params.rigid
     own = [fit_rigid(p.src, p.dst, rp, name=f"{sensor} in session {n}", n_frames=p.n_frames, joint=p.joint)
-           for n, p in zip(names, pairs)]
+           for n, p in zip(names, pairs, strict=True)]
     keep = list(range(len(names)))
     fit = _fit_sessions([pairs[i] for i in keep], rp, f"{sensor} pooled")
 

@@ -575,7 +575,7 @@ def coarse_lags(sensors: dict[str, Skeletons], reference: str, params: TimeSyncP
             trial[s] = alts
             loss = (mine - total(trial, s)) / max(n_pairs, 1)
             margin = float(loss.min())
-            near = [o for o, lo in zip(alts, loss) if lo < params.coarse_min_margin] + [chosen[s]]
+            near = [o for o, lo in zip(alts, loss, strict=True) if lo < params.coarse_min_margin] + [chosen[s]]
             prior_ok = [o for o in near if abs(o - params.search_center_s) <= params.prior_window_s]
             if margin < params.coarse_min_margin and len(prior_ok) == 1:
                 # ambiguous, but one candidate is where roughly synchronised host clocks put

@@ -245,7 +245,8 @@ def cross_view_deviation(
     bones = js.bone_index
     if two_on and bone_lengths is None:
         bone_lengths = session_bone_lengths([al[k].positions for k in names],
-                                            [al[k].valid & (al[k].state == TrackingState.TRACKED) for k in names], bones)
+                                            [al[k].valid & (al[k].state == TrackingState.TRACKED) for k in names],
+                                            bones)
     # each other's joints with an INFERRED flag as a 4th coordinate: interpolated with them
     # (> 0 after interpolation: a bracketing sample was not TRACKED)
     with4 = {k: np.concatenate([as_other[k].positions, (as_other[k].state != TrackingState.TRACKED)[..., None]

@@ -55,10 +55,8 @@ def temporal_reference(pos: np.ndarray, ok: np.ndarray, t_ns: np.ndarray, window
             g = np.where(ok[:s], np.abs(t[-s:] - t[:s])[:, None], np.inf)
             np.minimum(gaps[-s:], g, out=gaps[-s:])
         nbrs.append(q)
-    if len(nbrs) <= 4:
-        ref = _nan_median_few(nbrs)
-    else:  # neighbours on the last axis, contiguous, so the sort that takes the median is fast
-        ref = nan_median_last(np.stack(nbrs, axis=-1))
+    # many neighbours: on the last axis, contiguous, so the sort that takes the median is fast
+    ref = _nan_median_few(nbrs) if len(nbrs) <= 4 else nan_median_last(np.stack(nbrs, axis=-1))
     resid = norm3(pos - ref)
     return resid, gaps
 
@@ -363,7 +361,8 @@ def _mean_finite(v: np.ndarray) -> float:
     return float(v[f].mean()) if f.any() else float("nan")
 
 
-def apply_leg_swap(pos: np.ndarray, state: np.ndarray, swapped: np.ndarray, js: JointSet) -> tuple[np.ndarray, np.ndarray]:
+def apply_leg_swap(pos: np.ndarray, state: np.ndarray, swapped: np.ndarray,
+                   js: JointSet) -> tuple[np.ndarray, np.ndarray]:
     """Relabel the legs of the swapped frames (new arrays)."""
     pos = pos.copy()
     state = state.copy()

@@ -216,7 +216,7 @@ def _lloyd_phase(pl_assign: tuple[np.ndarray, ...], pl_update: tuple[np.ndarray,
     lab = _assign(pa, c)
     fin = np.zeros(active.size, dtype=bool)  # converged and recorded, not yet dropped
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         c_new, _cnt = _update(xw, lab, c)
         shift = ((c_new - c) ** 2).sum(axis=(1, 2))
         c = c_new

@@ -306,8 +306,9 @@ class PhaseParams:
     least ``mirror_min_pairs`` frames where both are known; a joint with fewer such frames (hidden
     wherever its twin is seen) only where the twin is seen in ``mirror_solo_coverage`` of the
     strides. An INFERRED sample judged against a mirrored twin is rejected beyond
-    ``mirror_floor_m`` (a TRACKED one there is never judged, even with ``tracked``). ``toward_cos``: an INFERRED sample is rejected only if its residual
-    points towards the sensor (horizontal cosine >= this; -1 = any direction, the default):
+    ``mirror_floor_m`` (a TRACKED one there is never judged, even with ``tracked``). ``toward_cos``:
+    an INFERRED sample is rejected only if its residual points towards the sensor (horizontal
+    cosine >= this; -1 = any direction, the default):
     occlusion drift pulls a hidden joint towards the visible surface, but on simulated
     sessions the rule trades recall for precision at the same rate as ``mirror_floor_m`` does
     (docs/clean.md), so it is off. ``mirror = false`` is the detector of the first version.

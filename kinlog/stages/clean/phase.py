@@ -389,8 +389,8 @@ def phase_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, t_ns: np.n
         (bool (n, J) samples to reject, float64 (n, J) residual in metres of EVERY finite
         sample whose frame has a finite pelvis (also samples already rejected: the
         confirmation step uses it; the pelvis against its own loop about its median
-        position), NaN where not judged: frames outside a complete cycle). Nothing is judged when no stride period is found (not walking) or
-        fewer than ``min_cycles`` cycles are complete.
+        position), NaN where not judged: frames outside a complete cycle). Nothing is judged when
+        no stride period is found (not walking) or fewer than ``min_cycles`` cycles are complete.
     """
     n, j, _ = pos.shape
     bad = np.zeros((n, j), dtype=bool)

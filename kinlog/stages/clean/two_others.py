@@ -66,7 +66,8 @@ def session_bone_lengths(positions: list[np.ndarray], ok: list[np.ndarray], bone
     positions: per sensor float64 (n_i, J, 3); ok: per sensor bool (n_i, J); bones (n_bones, 2)."""
     out = np.full(len(bones), np.nan)
     for b, (u, v) in enumerate(bones):
-        ls = [np.linalg.norm(p[m, u] - p[m, v], axis=1) for p, o in zip(positions, ok) if (m := o[:, u] & o[:, v]).any()]
+        ls = [np.linalg.norm(p[m, u] - p[m, v], axis=1)
+              for p, o in zip(positions, ok, strict=True) if (m := o[:, u] & o[:, v]).any()]
         if ls:
             out[b] = float(np.median(np.concatenate(ls)))
     return out

@@ -256,8 +256,10 @@ class KinlogParams:
         if self.smoother not in SMOOTHERS:
             msg = f"fuse parameter kinlog.smoother must be one of {', '.join(SMOOTHERS)}; got {self.smoother!r}"
             raise ParameterError(msg)
-        if self.smooth_frames < 0 or self.smooth_frames > 61 or (self.smooth_frames > 1 and self.centered and self.smooth_frames % 2 == 0):
-            msg = f"fuse parameter kinlog.smooth_frames must be 0, 1 or an odd number in 3..61, got {self.smooth_frames!r}"
+        if self.smooth_frames < 0 or self.smooth_frames > 61 or (
+                self.smooth_frames > 1 and self.centered and self.smooth_frames % 2 == 0):
+            msg = (f"fuse parameter kinlog.smooth_frames must be 0, 1 or an odd number in 3..61, "
+                   f"got {self.smooth_frames!r}")
             raise ParameterError(msg)
         if self.smooth_frames > 1 and not 0 <= self.smooth_order <= self.smooth_frames - 2:
             msg = (f"fuse parameter kinlog.smooth_order must be in 0..smooth_frames-2 "

@@ -214,7 +214,7 @@ def bone_groups(bones: np.ndarray) -> tuple[np.ndarray, ...]:
     groups: list[list[int]] = []
     used: list[set[int]] = []
     for b, (pa, ch) in enumerate(np.asarray(bones)):
-        for g, u in zip(groups, used):
+        for g, u in zip(groups, used, strict=True):
             if pa not in u and ch not in u:
                 g.append(b)
                 u.update((int(pa), int(ch)))

@@ -168,10 +168,10 @@ def test_joint_classes_cover_both_joint_sets() -> None:
     for js in (KINECT_V2, AZURE_KINECT):
         cls = sm.joint_classes(js.joints)
         assert set(cls.tolist()) == set(range(len(sm.CLASSES)))
-    names = dict(zip(AZURE_KINECT.joints, sm.joint_classes(AZURE_KINECT.joints)))
+    names = dict(zip(AZURE_KINECT.joints, sm.joint_classes(AZURE_KINECT.joints), strict=True))
     assert sm.CLASSES[names["CLAVICLE_LEFT"]] == "trunk" and sm.CLASSES[names["SHOULDER_LEFT"]] == "arm"
     assert sm.CLASSES[names["THUMB_RIGHT"]] == "hand" and sm.CLASSES[names["FOOT_LEFT"]] == "foot"
-    names = dict(zip(KINECT_V2.joints, sm.joint_classes(KINECT_V2.joints)))
+    names = dict(zip(KINECT_V2.joints, sm.joint_classes(KINECT_V2.joints), strict=True))
     assert sm.CLASSES[names["SpineShoulder"]] == "trunk" and sm.CLASSES[names["KneeRight"]] == "knee"
 
 
