@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from enum import IntEnum, IntFlag
+from typing import Any
 
 import numpy as np
 
@@ -131,7 +132,7 @@ class Skeletons:
     def n_joints(self) -> int:
         return int(self.positions.shape[1])
 
-    def with_(self, **changes: object) -> Skeletons:
+    def with_(self, **changes: Any) -> Skeletons:
         """A copy with some fields replaced (``dataclasses.replace``)."""
         return replace(self, **changes)
 

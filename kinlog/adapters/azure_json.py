@@ -92,7 +92,7 @@ def _salvage_frames(text: str) -> tuple[list[Any], int]:
     if m is None:
         return [], 0
     dec = json.JSONDecoder()
-    i, out = m.end(), []
+    i, out = m.end(), list[Any]()
     while True:
         while i < len(text) and text[i] in " \t\r\n,":
             i += 1
@@ -189,7 +189,8 @@ def read_azure_json(path: str | Path, sensor: str = "kinect1", *, skip_bad_frame
     if not isinstance(doc, dict) or not isinstance(doc.get("frames"), list):
         raise format_error(src, 1, 'expected a JSON object with a "frames" list (Azure Kinect offline processor)')
     order = _order(doc.get("joint_names"), src)
-    kept, times = [], []
+    kept: list[list[tuple[int, np.ndarray, np.ndarray]]] = []
+    times: list[int] = []
     for k, fr in enumerate(doc["frames"]):
         try:
             if not isinstance(fr, dict) or "timestamp_usec" not in fr:
@@ -225,7 +226,8 @@ def read_azure_json(path: str | Path, sensor: str = "kinect1", *, skip_bad_frame
 # importer makes them NOT_TRACKED): a test session from a v2 source carries no invented anatomy
 _FILL_FROM_V2 = {"CLAVICLE_LEFT": "SpineShoulder", "CLAVICLE_RIGHT": "SpineShoulder", "NOSE": "Head",
                  "EYE_LEFT": "Head", "EAR_LEFT": "Head", "EYE_RIGHT": "Head", "EAR_RIGHT": "Head"}
-_STATE_TO_CONFIDENCE = {TrackingState.NOT_TRACKED: 0, TrackingState.INFERRED: 1, TrackingState.TRACKED: 2}
+_STATE_TO_CONFIDENCE: dict[int, int] = {TrackingState.NOT_TRACKED: 0, TrackingState.INFERRED: 1,
+                                        TrackingState.TRACKED: 2}
 
 
 def azure_json_document(raw: RawBodies, *, timestamps_ns: np.ndarray | None = None,

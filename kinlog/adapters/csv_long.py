@@ -208,7 +208,7 @@ def _assemble(frames: dict, js: JointSet, src: str, bad: BadFrames) -> CsvFile:
         dev = [frames[(s, t)]["dev"] for t in ts]
         raws[s] = pack_frames(s, np.array(ts, dtype=np.int64), np.array(dev, dtype=np.int64), out, js)
         d = np.diff(np.array(ts, dtype=np.int64))
-        rate = float(1e9 / np.median(d)) if d.size else 30.0
+        rate = float(1e9 / np.median(d.astype(np.float64))) if d.size else 30.0
         infos[s] = SensorInfo(sensor=s, model="unknown", nominal_rate_hz=round(rate, 3), joint_set=js,
                               source=Path(src).name)
     return CsvFile(raws, infos, bad, js)

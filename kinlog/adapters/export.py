@@ -126,7 +126,8 @@ def raw_as_skeletons(raw: RawBodies) -> Skeletons:
 def frame_rate(t_ns: np.ndarray) -> float:
     """1 / median frame interval in Hz (30 for fewer than two frames)."""
     d = np.diff(np.asarray(t_ns, dtype=np.int64))
-    return float(1e9 / np.median(d)) if d.size and np.median(d) > 0 else 30.0
+    med = float(np.median(d.astype(np.float64))) if d.size else 0.0
+    return float(1e9 / med) if med > 0 else 30.0
 
 
 # --- rate, gap bound, frame ----------------------------------------------------------
@@ -270,7 +271,7 @@ def export(path: str | Path, output: str | Path, fmt: str, topics: Sequence[str]
             gap_source = "--max-gap"
         series = [to_uniform(s, rate, max_gap_s) for s in series if s.n_frames]
         source_frame = src.frame
-        T, diag = np.eye(4), {}
+        T, diag = np.eye(4), dict[str, Any]()
         if frame == "lab":
             series, T, diag = _to_lab(series)
         summary |= {"rate_hz": rate, "rate_source": rate_source, "max_gap_s": max_gap_s, "gap_source": gap_source,

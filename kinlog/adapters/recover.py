@@ -83,7 +83,7 @@ def _unpack(rec: object, end: int, out: Salvage) -> list[object]:
     if not isinstance(rec, Chunk):
         return [rec]
     try:
-        return breakup_chunk(rec, validate_crc=True)
+        return list(breakup_chunk(rec, validate_crc=True))
     except _ERRORS as err:
         out.damaged_chunks.append(f"chunk ending near byte {end}: {type(err).__name__}")
         return []

@@ -118,7 +118,7 @@ def read_trc(path: str | Path) -> TrcFile:
     width = 2 + 3 * n_markers
     t = np.empty(n_frames)
     pos = np.empty((n_frames, 3 * n_markers))
-    k = 0
+    row = 0
     for i in range(first, len(lines)):
         ln = lines[i]
         if not ln.strip():
@@ -128,14 +128,14 @@ def read_trc(path: str | Path) -> TrcFile:
             cells = cells[:width]
         if len(cells) != width:
             raise bad(i + 1, f"{len(cells)} fields, expected {width} (Frame#, Time and x, y, z of {n_markers} markers)")
-        if k >= n_frames:
+        if row >= n_frames:
             raise bad(i + 1, f"more rows than NumFrames {n_frames}")
         try:
-            t[k] = float(cells[1])
-            pos[k] = [float(c) if c.strip() else math.nan for c in cells[2:]]
+            t[row] = float(cells[1])
+            pos[row] = [float(c) if c.strip() else math.nan for c in cells[2:]]
         except ValueError:
             raise bad(i + 1, "a field is not a number") from None
-        k += 1
-    if k != n_frames:
-        raise bad(len(lines), f"{k} data rows, NumFrames says {n_frames} (truncated file?)")
+        row += 1
+    if row != n_frames:
+        raise bad(len(lines), f"{row} data rows, NumFrames says {n_frames} (truncated file?)")
     return TrcFile(markers, t, pos.reshape(n_frames, n_markers, 3), rate, units, meta)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from google.protobuf.message import Message
 
 from kinlog.errors import SchemaError
 from kinlog.io import wire
@@ -43,7 +44,7 @@ SCHEMA_BY_KIND = {
 }
 
 
-PB_BY_KIND = {
+PB_BY_KIND: dict[str, type[Message]] = {
     "body": pb.BodyFrame, "info": pb.SensorInfo, "clean": pb.CleanBody, "aligned": pb.CleanBody,
     "calibration": pb.Calibration, "fused": pb.FusedBody, "weights": pb.FusionWeights,
     "truth_body": pb.TruthBody, "truth_faults": pb.TruthFaults, "truth_sensor": pb.TruthSensor,
@@ -488,11 +489,11 @@ def decode_truth(body: Sequence[bytes], sensors: dict[str, pb.TruthSensor],
             jf[s], ff[s] = r["jf"].astype(np.uint16), r["ff"].astype(np.uint16)
             tt[s], ht[s] = r["true"].astype(np.int64), r["host"].astype(np.int64)
             continue
-        msgs = [pb.TruthFaults.FromString(d) for d in datas]
-        jf[s] = np.frombuffer(b"".join(m.joint_faults for m in msgs), dtype="<u2").reshape(k, nj).astype(np.uint16)
-        ff[s] = np.fromiter((m.frame_faults for m in msgs), dtype=np.uint16, count=k)
-        tt[s] = np.fromiter((m.true_time_ns for m in msgs), dtype=np.int64, count=k)
-        ht[s] = np.fromiter((m.host_time_ns for m in msgs), dtype=np.int64, count=k)
+        fmsgs = [pb.TruthFaults.FromString(d) for d in datas]
+        jf[s] = np.frombuffer(b"".join(m.joint_faults for m in fmsgs), dtype="<u2").reshape(k, nj).astype(np.uint16)
+        ff[s] = np.fromiter((m.frame_faults for m in fmsgs), dtype=np.uint16, count=k)
+        tt[s] = np.fromiter((m.true_time_ns for m in fmsgs), dtype=np.int64, count=k)
+        ht[s] = np.fromiter((m.host_time_ns for m in fmsgs), dtype=np.int64, count=k)
     return Truth(
         t_ns=t, world=world,
         poses={s: transform_from_pb(m.pose) for s, m in sensors.items()},

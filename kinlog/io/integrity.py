@@ -46,8 +46,9 @@ try:
     _DECOMPRESS_ERRORS += (RuntimeError,)  # lz4.frame raises RuntimeError on bad data
 except ImportError:  # pragma: no cover
     pass
-READ_ERRORS = (McapError, ValueError, EOFError, OSError, struct.error, MemoryError, KeyError, UnicodeDecodeError,
-               *_DECOMPRESS_ERRORS)
+READ_ERRORS: tuple[type[BaseException], ...] = (
+    McapError, ValueError, EOFError, OSError, struct.error, MemoryError, KeyError, UnicodeDecodeError,
+    *_DECOMPRESS_ERRORS)
 
 
 def recover_hint(path: Path) -> str:

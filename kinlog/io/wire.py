@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -87,7 +88,7 @@ class Layout:
     """A fixed wire layout: encode/decode whole series of one message kind."""
 
     def __init__(self, segments: Sequence[Seg]) -> None:
-        fields = []
+        fields: list[tuple[Any, ...]] = []
         self._consts: list[tuple[str, bytes]] = []
         for i, s in enumerate(segments):
             if s.const:

@@ -159,9 +159,9 @@ class McapOut:
 
     def write_truth(self, truth: Truth) -> None:
         for topic, items in codec.encode_truth(truth).items():
-            self.write(topic, items)  # type: ignore[arg-type]
+            self.write(topic, items)
 
     def write_reference(self, ref: Reference) -> None:
         """``/reference/info`` and ``/reference/body`` (mocap ground truth)."""
         for topic, items in codec.encode_reference(ref).items():
-            self.write(topic, items)  # type: ignore[arg-type]
+            self.write(topic, items)

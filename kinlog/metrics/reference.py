@@ -166,7 +166,7 @@ def joint_errors(sk: Skeletons, ref_on: Skeletons) -> dict[str, object]:
     ok = sk.valid & ref_on.valid & np.isfinite(sk.positions).all(axis=2)
     err = np.where(ok[..., None], sk.positions - ref_on.positions, np.nan)
     d2 = np.where(ok, (err**2).sum(axis=2), np.nan)
-    has = ref_on.valid.any(axis=0)
+    has = np.asarray(ref_on.valid.any(axis=0))
     per_rmse: dict[str, float] = {}
     per_bias: dict[str, float] = {}
     for j, name in enumerate(sk.joint_set.joints):

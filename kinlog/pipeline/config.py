@@ -93,7 +93,7 @@ def params_class(stage: str) -> type:
 
 def params_json(params: Any) -> str:
     """Canonical JSON of a parameter dataclass, as provenance stores it (for comparisons)."""
-    value = dataclasses.asdict(params) if dataclasses.is_dataclass(params) else params
+    value = dataclasses.asdict(params) if dataclasses.is_dataclass(params) and not isinstance(params, type) else params
     return canonical_json(value)
 
 
@@ -229,8 +229,8 @@ def _convert(cls: type, table: Mapping[str, Any], path: str, source: str) -> dic
 def _default_type(f: dataclasses.Field) -> Any:
     if f.default is not dataclasses.MISSING:
         return type(f.default)
-    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-        return type(f.default_factory())  # type: ignore[misc]
+    if f.default_factory is not dataclasses.MISSING:
+        return type(f.default_factory())
     return Any
 
 

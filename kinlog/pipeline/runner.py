@@ -288,7 +288,8 @@ def _cross_view_enabled(params: Any) -> bool:
 
 def _no_foxglove(params: Any) -> Any:
     """The first-pass align writes no Foxglove channels (an intermediate file nobody views)."""
-    if dataclasses.is_dataclass(params) and any(f.name == "foxglove" for f in dataclasses.fields(params)):
+    if (dataclasses.is_dataclass(params) and not isinstance(params, type)
+            and any(f.name == "foxglove" for f in dataclasses.fields(params))):
         return dataclasses.replace(params, foxglove=False)
     return params
 

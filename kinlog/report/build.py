@@ -500,7 +500,7 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
             c["cross_view_rules"] = {r: {k: (int(got[r][k]) if r in got else nulls.val(
                 None, f"{path}.cross_view_rules.{r}.{k}", "no cross-view pass in clean.mcap"))
                 for k in ("decided", "calls")} for r in CROSS_VIEW_RULES}
-            if has_truth:
+            if sess.truth is not None:
                 c["joint_rmse_m"] = _rmse_vs_truth(sess.truth, cleaned, s, s, f"{path}.joint_rmse_m", nulls,
                                                    mirrored=_mirrored_frames(sess.truth, cleaned))
             entry["cleaned"] = c
@@ -525,7 +525,7 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
             continue
         out, rep.series[m], _ = series_metrics(sk, path, nulls, cycle_strikes=common)
         out["fuse_method"] = sess.fused_method if m == "kinlog" else PAPER_FUSE[m]
-        if has_truth and ref is not None:
+        if sess.truth is not None and ref is not None:
             out["joint_rmse_m"] = _rmse_vs_truth(sess.truth, sk, ref, ref, f"{path}.joint_rmse_m", nulls)
         out["loo_rmse_m"], out["loo_per_sensor_m"] = _loo(m, inputs[m], sess.aligned, params[m], path, nulls)
         methods[m] = out
@@ -548,7 +548,7 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
         "methods": methods,
     }
     truth_sk = None
-    if has_truth:
+    if sess.truth is not None:
         data["truth"] = _truth_section(sess, ref, nulls, reported)
         timeline = sess.fused if sess.fused is not None else next(
             (sk for sk in (sess.aligned or {}).values()), None)
@@ -744,7 +744,7 @@ def meaningless_measures(params: Mapping[str, Any]) -> list[dict[str, str]]:
                 "own noise, so it cannot reach zero."},
     ]
     for m, p in params.items():
-        if p is None or not dataclasses.is_dataclass(p):
+        if p is None or not dataclasses.is_dataclass(p) or isinstance(p, type):
             continue
         d = dataclasses.asdict(p)
         method = d.get("method")

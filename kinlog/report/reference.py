@@ -60,7 +60,7 @@ def read_reference_file(path: Path) -> ReferenceSeries:
         InputError: no reader in this kinlog, or what it returned does not fit.
     """
     try:
-        from kinlog.io import read_reference  # type: ignore[attr-defined]
+        from kinlog.io import read_reference
     except ImportError as err:
         msg = f"{path}: this kinlog has no reader for /reference channels (kinlog.io.read_reference)"
         raise InputError(msg) from err

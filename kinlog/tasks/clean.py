@@ -114,7 +114,7 @@ def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | 
         updated, _info = cross_view_pass(live, cals, params.cross_view)
         results = {s: updated.get(s, r) for s, r in results.items()}
     summary = session_summary(results)
-    if cals is not None:
+    if cals is not None and cross_view_path is not None:
         summary["cross_view"] = {"calibrations": relative_path(cross_view_path, Path(out_path).parent),
                                  "calls": sum(r.summary["cross_view"]["calls"] for r in results.values()
                                               if "cross_view" in r.summary)}
@@ -124,9 +124,9 @@ def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | 
     prov = Provenance(stage="clean", session_id=session_id, params=dataclasses.asdict(params), pipeline=pipeline,
                       inputs=tuple(inputs))
     with McapOut(out_path, prov) as out:
-        for r in results.values():
-            if r.skeletons.n_frames:
-                out.write_skeletons("clean", r.skeletons)
+        for res in results.values():
+            if res.skeletons.n_frames:
+                out.write_skeletons("clean", res.skeletons)
         out.add_summary("clean", summary)
     if rrd_path is not None:
         from kinlog.viz.clean import write_clean_rrd

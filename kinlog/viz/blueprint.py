@@ -65,7 +65,8 @@ def blueprint(sensors: Sequence[str] = ()) -> rrb.Blueprint:
     overrides: dict[str, dict[str, rr.Points3D]] = {s: {} for s in STAGES}
     overrides["fused"] = fused_view_overrides(sensors)
     views_3d = [rrb.Spatial3DView(origin=f"/{s}", name=VIEW_NAMES[s], contents=VIEW_CONTENTS[s], eye_controls=EYES[s],
-                                  overrides=overrides[s] or None)
+                                  # rerun types the keys EntityPath | str (a Mapping's key is invariant)
+                                  overrides=overrides[s] or None)  # type: ignore[arg-type]
                 for s in STAGES]
     series = [
         rrb.TimeSeriesView(origin="/report/knee_flexion", name="knee flexion (deg, 0 = straight): kinlog, truth",

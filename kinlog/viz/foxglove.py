@@ -101,7 +101,7 @@ def frame_transforms(calibrations: Mapping[str, Calibration], level: Level, t_ns
     from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 
     rot, trans = _to_world(level)
-    out = []
+    out: list[tuple[int, object]] = []
     for s, cal in calibrations.items():
         # sensor (Kinect camera frame) -> world; the child frame keeps the Kinect's axes
         r = rot @ cal.transform.rotation

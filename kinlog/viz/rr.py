@@ -147,7 +147,7 @@ class RrdOut:
         for root in roots or [self.prefix]:
             self.rec.log(root, ctx, static=True)
 
-    def log_view_coordinates(self, root: str, coords: object) -> None:
+    def log_view_coordinates(self, root: str, coords: rr.AsComponents) -> None:
         """Static ViewCoordinates on a 3D root (which way is up in views of it)."""
         self.rec.log(root, coords, static=True)
 
@@ -217,7 +217,7 @@ class RrdOut:
             self.rec.log(path, rr.SeriesLines(colors=[color] if color else None, names=[name] if name else None),
                          static=True)
 
-    def log_static(self, path: str, archetype: object) -> None:
+    def log_static(self, path: str, archetype: rr.AsComponents) -> None:
         self.rec.log(path, archetype, static=True)
 
     def indexes(self, t_ns: np.ndarray) -> list[rr.TimeColumn]:

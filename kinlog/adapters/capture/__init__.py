@@ -49,7 +49,7 @@ def make_device(kind: str, sensor: str = "kinect1", **options: object) -> Device
     if kind == "kinect2":
         from kinlog.adapters.capture.kinect2 import Kinect2Device
 
-        return Kinect2Device(sensor=sensor, **options)  # type: ignore[arg-type]
+        return Kinect2Device(sensor=sensor, **options)
     if kind == "fake":
         from kinlog.adapters.capture.fake import FakeDevice
 

@@ -16,6 +16,7 @@ import os
 import time
 from pathlib import Path
 from types import TracebackType
+from typing import BinaryIO
 
 import numpy as np
 from mcap.well_known import MessageEncoding
@@ -49,7 +50,7 @@ class StreamingRawWriter:
         self.frames_written = 0
         self.flushes = 0
         self._writer: Writer | None = None
-        self._fh = None
+        self._fh: BinaryIO | None = None
         self._body_ch = self._info_ch = -1
         self._last_flush = 0.0
         self._first_t: int | None = None

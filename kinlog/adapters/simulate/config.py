@@ -435,7 +435,8 @@ class FaultConfig:
                 _require(it in FAULT_NAMES, "faults",
                          f"unknown fault {it!r} (known: all, none, {', '.join(FAULT_NAMES)})")
                 on.add(it)
-        return FaultConfig(**{n: (n in on) for n in FAULT_NAMES})
+        flags: dict[str, Any] = {n: (n in on) for n in FAULT_NAMES}
+        return FaultConfig(**flags)
 
     @staticmethod
     def none() -> FaultConfig:

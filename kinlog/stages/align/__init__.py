@@ -257,13 +257,13 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
     js = clean[ref].joint_set
     given: dict[str, RigidTransform] = {}
     given_method: dict[str, str] = {}
-    for s, c in (calibrations or {}).items():
-        if c.reference != ref:
-            msg = f"calibration for {s} maps into {c.reference!r}, but the reference is {ref!r}"
+    for s, calib in (calibrations or {}).items():
+        if calib.reference != ref:
+            msg = f"calibration for {s} maps into {calib.reference!r}, but the reference is {ref!r}"
             raise ParameterError(msg)
         if s in clean and s != ref:
-            given[s] = c.transform
-            given_method[s] = c.method
+            given[s] = calib.transform
+            given_method[s] = calib.method
     sensors = sorted(clean, key=lambda s: (s != ref, s))
     native = dict(clean)
 
@@ -290,13 +290,13 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
         if s in given_clock and cal is not None:
             clocks[s] = calibration_clock(cal, native[s].t_ns)
             continue
-        c = coarse.get(s)
-        if isinstance(c, StageError):
-            raise c  # the data cannot decide this sensor's clock (the message says what to do)
+        lag = coarse.get(s)
+        if isinstance(lag, StageError):
+            raise lag  # the data cannot decide this sensor's clock (the message says what to do)
         try:
             clocks[s] = estimate_clock(native[ref], native[s], params.timesync, max_gap_s=params.resample.max_gap_s,
-                                       center_s=c.lag_s if c is not None else None,
-                                       half_s=c.half_s if c is not None else None)
+                                       center_s=lag.lag_s if lag is not None else None,
+                                       half_s=lag.half_s if lag is not None else None)
         except StageError as err:
             if not params.timesync.chain:
                 raise
@@ -465,11 +465,13 @@ def _chain_clocks(native: dict[str, Skeletons], clocks: dict[str, ClockFit], fai
             for k in [k for k in clocks if k != params.reference and k not in tried[s]]:
                 tried[s].append(k)
                 cs, ck = (coarse or {}).get(s), (coarse or {}).get(k)
-                both = isinstance(cs, CoarseLag) and isinstance(ck, CoarseLag)
+                center_s: float | None = None
+                half_s: float | None = None
+                if isinstance(cs, CoarseLag) and isinstance(ck, CoarseLag):
+                    center_s, half_s = cs.lag_s - ck.lag_s, max(cs.half_s, ck.half_s)
                 try:
                     via = estimate_clock(native[k], native[s], params.timesync, max_gap_s=params.resample.max_gap_s,
-                                         center_s=cs.lag_s - ck.lag_s if both else None,
-                                         half_s=max(cs.half_s, ck.half_s) if both else None)
+                                         center_s=center_s, half_s=half_s)
                 except StageError as err:
                     log.info("%s: clock against %s failed too (%s)", s, k, err)
                     continue
@@ -482,9 +484,9 @@ def _chain_clocks(native: dict[str, Skeletons], clocks: dict[str, ClockFit], fai
                 del failed[s]
                 progress = True
     if failed:
-        s, err = next(iter(failed.items()))
+        s, first = next(iter(failed.items()))
         others = ", ".join(tried[s]) or "none synchronised"
-        raise StageError(f"{err} (tried through the other sensors too: {others})") from err
+        raise StageError(f"{first} (tried through the other sensors too: {others})") from first
 
 
 def compose_clocks(a: ClockFit, b: ClockFit, host_t_ns: np.ndarray, via: str) -> ClockFit:
@@ -577,6 +579,6 @@ def _fit_all(rs: dict[str, Skeletons], ref: str, sensors: list[str], rp: RigidPa
         if not progress:
             break
     if errors:
-        s, err = next(iter(errors.items()))
-        raise StageError(f"cannot estimate the transform of {s} to the reference {ref}: {err}") from err
+        s, first = next(iter(errors.items()))
+        raise StageError(f"cannot estimate the transform of {s} to the reference {ref}: {first}") from first
     return transforms, fits, methods

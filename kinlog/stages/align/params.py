@@ -344,7 +344,8 @@ def _build(cls: type, d: dict[str, Any], where: str) -> Any:
         if key not in fields:
             known = ", ".join(fields)
             raise ParameterError(f"unknown align parameter {name!r} (known here: {known})")
-        default = fields[key].default_factory() if fields[key].default_factory is not dataclasses.MISSING else None  # type: ignore[misc]
+        fk = fields[key]
+        default = fk.default_factory() if fk.default_factory is not dataclasses.MISSING else None
         if dataclasses.is_dataclass(default):
             kwargs[key] = _build(type(default), value, name)
             continue

@@ -87,7 +87,8 @@ def weighted_procrustes(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None =
 def _joint_centred(x: np.ndarray, joint: np.ndarray, w: np.ndarray, n_groups: int) -> np.ndarray:
     """x minus the weighted mean of its joint group (n, 3)."""
     ws = np.bincount(joint, weights=w, minlength=n_groups)
-    means = np.stack([np.bincount(joint, weights=w * x[:, k], minlength=n_groups) for k in range(3)], axis=1)
+    means: np.ndarray = np.stack([np.bincount(joint, weights=w * x[:, k], minlength=n_groups) for k in range(3)],
+                                 axis=1)
     means = means / np.where(ws > 0, ws, 1.0)[:, None]
     return x - means[joint]
 
@@ -285,7 +286,8 @@ def _posterior_std(src: np.ndarray, w: np.ndarray, grp: np.ndarray | None, n_gro
         h = _inertia(_joint_centred(src, grp, w, n_groups), w)
         ws_j = np.bincount(grp, weights=w, minlength=n_groups)
         pos = ws_j > 0
-        means = np.stack([np.bincount(grp, weights=w * src[:, a], minlength=n_groups) for a in range(3)], axis=1)
+        means: np.ndarray = np.stack([np.bincount(grp, weights=w * src[:, a], minlength=n_groups)
+                                      for a in range(3)], axis=1)
         means = means[pos] / ws_j[pos, None]
         lam = ws_j[pos] * shrink / (ws_j[pos] + shrink) if shrink > 0 else np.zeros(int(pos.sum()))
         if lam.sum() > 0:

@@ -250,7 +250,7 @@ def _peak(curve: np.ndarray) -> tuple[int, float, float, float] | None:
     val = float(y1 - 0.25 * (y0 - y2) * d)
     # other local maxima (and the window edges) compete with the peak
     inner = (c[1:-1] >= c[:-2]) & (c[1:-1] >= c[2:])
-    cand = list(np.flatnonzero(inner) + 1) + [0, c.size - 1]
+    cand = [*(np.flatnonzero(inner) + 1).tolist(), 0, c.size - 1]
     # the peak's immediate neighbours are its own flanks, not competitors
     others = [c[j] for j in cand if abs(j - i) > 1]
     second = max(others) if others else -1.0
@@ -535,9 +535,9 @@ def coarse_lags(sensors: dict[str, Skeletons], reference: str, params: TimeSyncP
                     via = pk[0] if (k, s) in curves else -pk[0]
                     peaks.append(curves[(reference, k)].peaks(params, 1)[0] + via)
         if not peaks:
-            direct = curves[(reference, s)].score
-            out[s] = _unclear(s, reference, float(np.nanmax(direct)), float("nan"), 0.0, params) \
-                if np.isfinite(direct).any() else StageError(
+            score_curve = curves[(reference, s)].score
+            out[s] = _unclear(s, reference, float(np.nanmax(score_curve)), float("nan"), 0.0, params) \
+                if np.isfinite(score_curve).any() else StageError(
                 f"{s}: cannot find its clock offset against {reference} - at no offset do their tracked trunk "
                 f"joints overlap for {params.min_overlap_s} s (recordings too short, or the pelvis never tracked), "
                 f"so the data cannot decide; {WHAT_TO_DO}")
@@ -591,7 +591,7 @@ def coarse_lags(sensors: dict[str, Skeletons], reference: str, params: TimeSyncP
             margin = 1.0
         direct = float(curves[(reference, s)].at(np.array([chosen[s]]))[0])
         cnt = curves[(reference, s)]
-        k = int(np.clip(np.rint((chosen[s] - cnt.lag0_s) / cnt.dt), 0, cnt.count.size - 1))
+        ki = int(np.clip(np.rint((chosen[s] - cnt.lag0_s) / cnt.dt), 0, cnt.count.size - 1))
         if margin < params.coarse_min_margin or mine / max(n_pairs, 1) < params.coarse_min_score:
             try:
                 _check_motion(sensors[reference], sensors[s], params)
@@ -612,7 +612,7 @@ def coarse_lags(sensors: dict[str, Skeletons], reference: str, params: TimeSyncP
                 continue
             out[s] = _unclear(s, reference, r, chosen[s], margin, params)
             continue
-        out[s] = CoarseLag(lag_s=chosen[s], score=direct, margin=margin, overlap_s=float(cnt.count[k] * cnt.dt),
+        out[s] = CoarseLag(lag_s=chosen[s], score=direct, margin=margin, overlap_s=float(cnt.count[ki] * cnt.dt),
                            prior=prior)
     return out
 
@@ -795,7 +795,7 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
             # follow the drift: predict this window's offset from the last accepted ones
             tt, oo = np.array(wt[-20:]), np.array(wo[-20:])
             pred = np.polyval(np.polyfit(tt, oo, 1), a + w / 2 + oo[-1]) if tt.size >= 3 else oo[-1]
-            c_m = int(round((pred - center_s) / dt))
+            c_m = int(round(float((pred - center_s) / dt)))
         sl = around(c_m)
         if sl.start < 0 or sl.stop > n_full or j >= n_blocks:
             log.info("%s: drift window at %.0f s left the offset search range", name, a)

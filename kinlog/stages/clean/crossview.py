@@ -293,6 +293,7 @@ def cross_view_deviation(
                 tw.gather(c, x, ok, inf, sg, own.positions[c], own.valid[c], cons[c], var[c], params, detecting)
         rule = np.where(np.isfinite(cons).all(axis=2), Rule.CONSENSUS, Rule.NONE).astype(np.int8)
         if tw is not None:
+            assert bone_lengths is not None  # computed above whenever the two-others rule is on
             tw.finish(cons, var, rule, own.positions, own.state != TrackingState.TRACKED, bones, bone_lengths,
                       params, detecting)
         own_pos, own_ok, idx = own.positions, own.valid, idxs[s]
@@ -402,7 +403,7 @@ class _TwoOthers:
                         0.5 * (own + a)), (self.two & (d_ob <= ag), 0.5 * (own + b))):
             m_ = m_ & ~np.isfinite(track).all(axis=2)
             track[m_] = val[m_]
-        track_ok = np.isfinite(track).all(axis=2)
+        track_ok = np.asarray(np.isfinite(track).all(axis=2))
         share = window_share(self.agree, self.compared, params.window_frames)
         s_ab = np.take_along_axis(share[1:], self.ia, axis=0)
         errs = (bone_error(own, self.nb, bones, lengths), bone_error(a, self.nb, bones, lengths),

@@ -102,19 +102,19 @@ def _label_dtype(k: int) -> type:
     return np.int8 if k <= 127 else np.int64
 
 
-def _assign(xc: tuple[np.ndarray, np.ndarray, np.ndarray], c: np.ndarray, block: int = 32) -> np.ndarray:
+def _assign(xc: tuple[np.ndarray, ...], c: np.ndarray, block: int = 32) -> np.ndarray:
     """Nearest centre per point, in blocks of series that stay in cache (see _assign_block)."""
     s = xc[0].shape[0]
     if s <= block:
         return _assign_block(xc, c)
-    out = np.empty(xc[0].shape, dtype=_label_dtype(c.shape[1]))
+    out: np.ndarray = np.empty(xc[0].shape, dtype=_label_dtype(c.shape[1]))
     for i in range(0, s, block):
         sl = slice(i, i + block)
         out[sl] = _assign_block((xc[0][sl], xc[1][sl], xc[2][sl]), c[sl])
     return out
 
 
-def _assign_block(xc: tuple[np.ndarray, np.ndarray, np.ndarray], c: np.ndarray) -> np.ndarray:
+def _assign_block(xc: tuple[np.ndarray, ...], c: np.ndarray) -> np.ndarray:
     """Nearest centre per point: xc = the three coordinate planes (S, N); c (S, K, 3) -> (S, N).
 
     Compares ``|c|^2 - 2 x.c`` (``|x|^2`` is common to all centres) in the planes' dtype, with
@@ -125,7 +125,7 @@ def _assign_block(xc: tuple[np.ndarray, np.ndarray, np.ndarray], c: np.ndarray) 
     dt = x0.dtype
     cm2 = (-2.0 * c).astype(dt)
     cc = (c * c).sum(axis=2).astype(dt)
-    lab = np.zeros(x0.shape, dtype=_label_dtype(c.shape[1]))
+    lab: np.ndarray = np.zeros(x0.shape, dtype=_label_dtype(c.shape[1]))
     best = np.empty(x0.shape, dtype=dt)
     d = np.empty(x0.shape, dtype=dt)
     tmp = np.empty(x0.shape, dtype=dt)

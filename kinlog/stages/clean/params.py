@@ -121,12 +121,12 @@ class RegionParams:
                 raise _bad(f"region.bands.{k}", v, f"unknown joint group (known: {', '.join(DEFAULT_BANDS)})")
             if len(v) != 2 or not v[0] < v[1]:
                 raise _bad(f"region.bands.{k}", v, "need [low, high] with low < high")
-        for k, v in self.boxes.items():
+        for k, box in self.boxes.items():
             if k != "*" and not any(has_joint(js, k) for js in JOINT_SETS.values()):
-                raise _bad(f"region.boxes.{k}", v, "not a joint of any joint set (name it as knee_left, "
-                                                   "KneeLeft or KNEE_LEFT; see kinlog/joints.py)")
-            if len(v) != 6 or not (v[0] < v[1] and v[2] < v[3] and v[4] < v[5]):
-                raise _bad(f"region.boxes.{k}", v, "need [xmin, xmax, ymin, ymax, zmin, zmax], each min < max")
+                raise _bad(f"region.boxes.{k}", box, "not a joint of any joint set (name it as knee_left, "
+                                                     "KneeLeft or KNEE_LEFT; see kinlog/joints.py)")
+            if len(box) != 6 or not (box[0] < box[1] and box[2] < box[3] and box[4] < box[5]):
+                raise _bad(f"region.boxes.{k}", box, "need [xmin, xmax, ymin, ymax, zmin, zmax], each min < max")
         if not self.lateral_tol_m >= 0:
             raise _bad("region.lateral_tol_m", self.lateral_tol_m, "must be >= 0")
         if not self.superposition_m >= 0:
@@ -511,7 +511,7 @@ class CleanParams:
 def _coerce(name: str, tp: Any, value: Any) -> Any:
     """Convert a TOML value to a field type (lists -> tuples), checking basic types."""
     origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ParameterError(f"clean.{name}: expected a table, got {value!r}")
         return _build(tp, value, f"{name}.")
@@ -553,7 +553,7 @@ def _build(cls: type, d: dict[str, Any], prefix: str = "", base: Any = None) -> 
     changes = {}
     for key, value in d.items():
         tp = hints[key]
-        if dataclasses.is_dataclass(tp) and isinstance(value, dict):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp) and isinstance(value, dict):
             changes[key] = _build(tp, value, f"{prefix}{key}.", getattr(base, key))
         else:
             changes[key] = _coerce(f"{prefix}{key}", tp, value)

@@ -128,7 +128,7 @@ def _track_at(track: np.ndarray, track_ok: np.ndarray, half: int) -> tuple[np.nd
 def decide(o: np.ndarray, o_inf: np.ndarray, a: np.ndarray, b: np.ndarray, a_inf: np.ndarray, b_inf: np.ndarray,
            wa: np.ndarray, wb: np.ndarray, two: np.ndarray, track: np.ndarray, track_ok: np.ndarray,
            bone_err: tuple[np.ndarray, np.ndarray, np.ndarray], share: tuple[np.ndarray, np.ndarray, np.ndarray],
-           params) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001 (CrossViewParams)
+           params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001 (CrossViewParams)
     """The anchor and the deciding rule of every joint-frame where exactly two others have the
     joint (``two``, bool (n, J)); arrays are (n, J, 3) positions or (n, J) per joint-frame.
 

@@ -363,8 +363,8 @@ def block_variances(mom: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndar
     bcs = running_sums(blocks)  # (nb + 1, ...)
     est = [out[w - 1][None]]  # block wb - 1 ends at frame w - 1: the warm-up's last estimate
     if nb > wb:
-        i = np.arange(wb, nb)
-        est.append(window_variances(bcs[i + 1] - bcs[i + 1 - wb], n_sensors, p))
+        ib = np.arange(wb, nb)
+        est.append(window_variances(bcs[ib + 1] - bcs[ib + 1 - wb], n_sensors, p))
     vb = np.concatenate(est)
     t = np.arange(w, f)
     out[w:] = vb[(t + 1) // d - wb]

@@ -350,7 +350,7 @@ def params_from_dict(d: dict[str, Any], cls: type = FuseParams, where: str = "fu
             msg = f"unknown parameter {where}.{key} (known: {', '.join(fields)})"
             raise ParameterError(msg)
         f = fields[key]
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default  # type: ignore[misc]
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
         if dataclasses.is_dataclass(default):
             kwargs[key] = params_from_dict(value, type(default), f"{where}.{key}")
             continue

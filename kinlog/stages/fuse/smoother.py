@@ -148,16 +148,16 @@ def smooth_cv(pos: np.ndarray, valid: np.ndarray, lam: np.ndarray, half: int) ->
             np.copyto(out, conv, where=full[..., None])
         else:
             # lam per frame, piecewise constant in time: one convolution per joint and run
-            for jj in range(valid.shape[1]):
-                col = lam2[:, jj]
+            for jc in range(valid.shape[1]):
+                col = lam2[:, jc]
                 cut = np.concatenate([[0], np.nonzero(col[1:] != col[:-1])[0] + 1, [f]])
                 for a, b in pairwise(cut):
                     lo, hi = max(a, half), min(b, f - half)  # full windows lie inside these
-                    if hi <= lo or not full[lo:hi, jj].any():
+                    if hi <= lo or not full[lo:hi, jc].any():
                         continue
-                    seg = correlate1d(xz[lo - half:hi + half, jj], full_kernel(n, float(col[a])), axis=0,
+                    seg = correlate1d(xz[lo - half:hi + half, jc], full_kernel(n, float(col[a])), axis=0,
                                       mode="constant")[half:half + hi - lo]
-                    np.copyto(out[lo:hi, jj], seg, where=full[lo:hi, jj, None])
+                    np.copyto(out[lo:hi, jc], seg, where=full[lo:hi, jc, None])
     part = valid & ~full
     if part.any():
         tt, jj = np.nonzero(part)

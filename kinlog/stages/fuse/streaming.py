@@ -153,8 +153,8 @@ class StreamingFuser:
             self._bring: deque[np.ndarray] = deque([self._bsum], maxlen=params.kinlog.cv.bone_window_frames + 1)
 
     def push(self, frame_positions: np.ndarray, valid: np.ndarray, state: np.ndarray,
-             t_ns: int | None = None) -> FusedFrame:
-        """Fuse one frame.
+             t_ns: int | None = None) -> FusedFrame | None:
+        """Fuse one frame (None while the fixed-lag smoother of ``kinlog`` still fills its window).
 
         Args:
             frame_positions: float64 (n_sensors, n_joints, 3), reference frame, metres.
@@ -200,7 +200,7 @@ class StreamingFuser:
 
     def flush(self) -> list[FusedFrame]:
         """End of the stream: the frames still held back by the fixed-lag smoother (oldest first)."""
-        out = []
+        out: list[FusedFrame] = []
         if self._cv is None:
             return out
         j = self.n_joints
@@ -215,6 +215,7 @@ class StreamingFuser:
         """Append a frame to the smoother's window and return the smoothed centre frame (the
         centre's own FusedFrame, its positions replaced in place by the smoothed ones)."""
         cs = self._cv
+        assert cs is not None, "_lagged runs only with the smoother set up"
         h = cs.half
         self._buf_pos.append(fused)
         self._buf_ok.append(ok)
