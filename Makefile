@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.kinlog-installed
 
-.PHONY: demo test bench schemas clean-venv
+.PHONY: demo test lint bench schemas clean-venv
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -15,12 +15,18 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/kinlog demo
 
-test: $(STAMP)
+# the linters first (ruff, mypy: pyproject.toml), then the suite
+test: $(STAMP) lint
 	RERUN_ANALYTICS=false $(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
+# kinlog/schemas/*_pb2.py and their type stubs *_pb2.pyi
 schemas: $(STAMP)
 	$(BIN)/python scripts/gen_schemas.py
 
