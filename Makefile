@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.kinlog-installed
 
-.PHONY: demo test bench schemas clean-venv
+.PHONY: demo test lint bench schemas clean-venv
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -15,12 +15,19 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/kinlog demo
 
-test: $(STAMP)
-	RERUN_ANALYTICS=false $(BIN)/python -m pytest --strict-markers
+# the linters first (ruff, mypy, import layers: pyproject.toml), then the suite
+test: $(STAMP) lint
+	RERUN_ANALYTICS=false $(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+	$(BIN)/lint-imports --no-cache
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
+# kinlog/schemas/*_pb2.py and their type stubs *_pb2.pyi
 schemas: $(STAMP)
 	$(BIN)/python scripts/gen_schemas.py
 
@@ -40,4 +47,4 @@ screenshots: $(STAMP)
 # the unit tests only (no slow or integration marks; under a minute): `make test` runs everything
 .PHONY: test-fast
 test-fast: $(STAMP)
-	RERUN_ANALYTICS=false $(BIN)/python -m pytest --strict-markers -m "not slow and not integration"
+	RERUN_ANALYTICS=false $(BIN)/python -m pytest -m "not slow and not integration"

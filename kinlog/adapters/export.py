@@ -126,7 +126,8 @@ def raw_as_skeletons(raw: RawBodies) -> Skeletons:
 def frame_rate(t_ns: np.ndarray) -> float:
     """1 / median frame interval in Hz (30 for fewer than two frames)."""
     d = np.diff(np.asarray(t_ns, dtype=np.int64))
-    return float(1e9 / np.median(d)) if d.size and np.median(d) > 0 else 30.0
+    med = float(np.median(d)) if d.size else 0.0
+    return 1e9 / med if med > 0 else 30.0
 
 
 # --- rate, gap bound, frame ----------------------------------------------------------

@@ -87,7 +87,8 @@ def params_class(stage: str) -> type:
 
 def params_json(params: Any) -> str:
     """Canonical JSON of a parameter dataclass, as provenance stores it (for comparisons)."""
-    value = dataclasses.asdict(params) if dataclasses.is_dataclass(params) else params
+    is_instance = dataclasses.is_dataclass(params) and not isinstance(params, type)
+    value = dataclasses.asdict(params) if is_instance else params
     return canonical_json(value)
 
 

@@ -14,7 +14,6 @@ and a report is stale whenever a step before it ran.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import time
@@ -26,10 +25,10 @@ from typing import Any
 from kinlog.errors import InputError, KinlogError, ParameterError
 from kinlog.io import Recording, session_id_of, sha256_file
 from kinlog.io.atomic import atomic_write_text, remove_stale_temporaries
+from kinlog.layout import ALIGNED, BASELINE_FILES, CLEAN, FUSED, RAW, REFERENCE, REPORT_JSON
 from kinlog.pipeline.config import Pipeline, build_params, canonical_json, params_class, params_json
 from kinlog.pipeline.lock import session_lock
 from kinlog.pipeline.preflight import preflight
-from kinlog.layout import ALIGNED, BASELINE_FILES, CLEAN, FUSED, RAW, REFERENCE, REPORT_JSON
 from kinlog.pipeline.steps import Step, baseline_steps, build_steps
 
 log = logging.getLogger(__name__)
@@ -206,7 +205,8 @@ def _check_session_folder(sdir: Path) -> None:
     if not sdir.is_dir():
         raise InputError(f"{sdir}: session folder not found (give the folder that holds {RAW})")
     if not (sdir / RAW).is_file():
-        raise InputError(f"{sdir}: no {RAW} in the session folder (make one with kinlog simulate, kinlog import or kinlog merge)")
+        raise InputError(f"{sdir}: no {RAW} in the session folder "
+                         "(make one with kinlog simulate, kinlog import or kinlog merge)")
 
 
 def run_steps(
@@ -303,7 +303,7 @@ class _Walk:
 
 
 def _options(step: Step) -> str:
-    return canonical_json(asdict(step.params) if dataclasses.is_dataclass(step.params) else step.params)
+    return params_json(step.params)
 
 
 def _check_calibration(pipeline: Pipeline) -> None:

@@ -32,6 +32,7 @@ tables; nothing is reported as zero.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -197,13 +198,17 @@ def reported_mask(cleaned: Skeletons, initial: Skeletons | None) -> np.ndarray:
     From the initial (passthrough) data when it has the same frames, else reason != MISSING
     (which a cleaner's UNUSABLE_JOINT overwrites).
     """
-    if initial is not None and np.array_equal(initial.t_ns, cleaned.t_ns) and initial.valid.shape == cleaned.valid.shape:
+    if (initial is not None and np.array_equal(initial.t_ns, cleaned.t_ns)
+            and initial.valid.shape == cleaned.valid.shape):
         return initial.valid.copy()
     return cleaned.reason != Reason.MISSING
 
 
+_Counts = Mapping[str, Mapping[str, int]]
+
+
 def outlier_shares(sk: Skeletons, reported: np.ndarray | None = None,
-                   counts: Mapping[str, Mapping[str, int]] | None = None) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
+                   counts: _Counts | None = None) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
     """(share float64 (n_joints,), unusable bool (n_joints,), why-NaN per joint) of a cleaned series.
 
     share = joint-frames rejected as outliers (any ``OUTLIER_REASONS``) / joint-frames the
@@ -305,7 +310,7 @@ def _try(sess: _Session, name: str, fn: Callable[[], Any]) -> Any:
 def _load(session_dir: Path) -> _Session:
     sess = _Session(session_dir, [], [])
     paths = {k: session_dir / v for k, v in FILES.items()}
-    for k, p in paths.items():
+    for p in paths.values():
         if not p.exists():
             sess.missing.append(f"{p.name}: file not found")
     if paths["raw"].exists():
@@ -342,7 +347,7 @@ def _load_baselines(sess: _Session) -> None:
         if not p.exists():
             sess.missing.append(f"{name}: file not found")
             continue
-        got = _try(sess, name, lambda p=p, kind=kind: read_skeletons(p, kind))
+        got = _try(sess, name, functools.partial(read_skeletons, p, kind))
         if kind == "clean":
             sess.initial = got
         else:
@@ -352,7 +357,7 @@ def _load_baselines(sess: _Session) -> None:
         if not p.exists():
             sess.missing.append(f"{name}: file not found")
             continue
-        got = _try(sess, name, lambda p=p: read_fused(p))
+        got = _try(sess, name, functools.partial(read_fused, p))
         if got is not None:
             sess.baselines[m] = got[0]
 
@@ -384,7 +389,10 @@ def _fuse_fn(method_params: Any) -> Callable[[dict[str, Skeletons]], Skeletons]:
     return run
 
 
-def _settings(sess: _Session, nulls: _Nulls) -> tuple[dict[str, Skeletons | None], dict[str, dict[str, Skeletons] | None], dict[str, Any]]:
+_Settings = tuple[dict[str, Skeletons | None], dict[str, dict[str, Skeletons] | None], dict[str, Any]]
+
+
+def _settings(sess: _Session, nulls: _Nulls) -> _Settings:
     """(method -> fused series, method -> its aligned inputs, method -> fuse params), from the
     session's fused files; a method whose file is missing or unreadable is null with the reason."""
     fused: dict[str, Skeletons | None] = dict.fromkeys(METHODS)
@@ -530,7 +538,7 @@ def _sensor_entry(ctx: _Ctx, s: str, counts: Mapping[str, Mapping[str, int]] | N
     c["cross_view_rules"] = {r: {k: (int(cv_rules[r][k]) if r in cv_rules else nulls.val(
         None, f"{path}.cross_view_rules.{r}.{k}", "no cross-view pass in clean.mcap")) for k in ("decided", "calls")}
         for r in CROSS_VIEW_RULES}
-    if ctx.has_truth:
+    if ctx.has_truth and sess.truth is not None:
         c["joint_rmse_m"] = _rmse_vs_truth(sess.truth, cleaned, s, s, f"{path}.joint_rmse_m", nulls,
                                            mirrored=_mirrored_frames(sess.truth, cleaned))
     entry["cleaned"] = c
@@ -550,7 +558,7 @@ def _method_entry(ctx: _Ctx, m: str, sk: Skeletons | None, inputs: Mapping[str, 
         return out
     out, ctx.rep.series[m], _ = series_metrics(sk, path, ctx.nulls, cycle_strikes=ctx.common)
     out["fuse_method"] = ctx.sess.fused_method if m == "kinlog" else PAPER_FUSE[m]
-    if ctx.has_truth and ctx.ref is not None:
+    if ctx.has_truth and ctx.ref is not None and ctx.sess.truth is not None:
         out["joint_rmse_m"] = _rmse_vs_truth(ctx.sess.truth, sk, ctx.ref, ctx.ref, f"{path}.joint_rmse_m", ctx.nulls)
     out["loo_rmse_m"], out["loo_per_sensor_m"] = _loo(m, inputs, ctx.sess.aligned, params, path, ctx.nulls)
     return out
@@ -635,7 +643,8 @@ def _loo(m: str, inputs: Mapping[str, Skeletons] | None, targets: Mapping[str, S
     return nulls.val(res.rmse_m, key, "no sensor had a tracked, kept joint the others' fusion covered"), per
 
 
-def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls, reported: Mapping[str, np.ndarray]) -> dict[str, Any]:
+def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls,
+                   reported: Mapping[str, np.ndarray]) -> dict[str, Any]:
     truth = sess.truth
     assert truth is not None
     out: dict[str, Any] = {"outliers": {"precision": None, "recall": None, "per_sensor": {}},
@@ -675,8 +684,10 @@ def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls, reported: Map
                 "recall": nulls.val(sc.recall, f"{ps}.recall", "no injected gross fault"),
                 "strict_precision": nulls.val(st.precision, f"{ps}.strict_precision", "no outlier called"),
                 "strict_recall": nulls.val(st.recall, f"{ps}.strict_recall", "no gross joint-frame"),
-                "usable_precision": nulls.val(su.precision, f"{ps}.usable_precision", "no outlier called on usable joints"),
-                "usable_recall": nulls.val(su.recall, f"{ps}.usable_recall", "no injected gross fault on usable joints"),
+                "usable_precision": nulls.val(su.precision, f"{ps}.usable_precision",
+                                              "no outlier called on usable joints"),
+                "usable_recall": nulls.val(su.recall, f"{ps}.usable_recall",
+                                           "no injected gross fault on usable joints"),
                 "tp": sc.tp, "fp": sc.fp, "fn": sc.fn,
             }
         o = out["outliers"]
@@ -742,7 +753,7 @@ def meaningless_measures(params: Mapping[str, Any]) -> list[dict[str, str]]:
                 "own noise, so it cannot reach zero."},
     ]
     for m, p in params.items():
-        if p is None or not dataclasses.is_dataclass(p):
+        if p is None or not dataclasses.is_dataclass(p) or isinstance(p, type):
             continue
         d = dataclasses.asdict(p)
         method = d.get("method")

@@ -194,5 +194,6 @@ def test_wrong_joint_count_names_the_source_and_frame(sk: Skeletons, data: st.Da
     msgs = [_clean_body_pb(sk, i) for i in range(sk.n_frames)]
     del msgs[f].position[:]
     msgs[f].position.extend([0.5] * k)
-    with pytest.raises(SchemaError, match=rf"^src\.mcap: kinect1 frame {f} has {k} coordinates, expected {3 * sk.n_joints}$"):
+    expected = rf"^src\.mcap: kinect1 frame {f} has {k} coordinates, expected {3 * sk.n_joints}$"
+    with pytest.raises(SchemaError, match=expected):
         codec.decode_skeletons("kinect1", [m.SerializeToString() for m in msgs], "src.mcap")

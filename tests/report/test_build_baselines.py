@@ -62,7 +62,8 @@ def test_awf_file_is_the_paper_chain_computed_in_memory(session):
     from kinlog.stages.clean import CleanParams, clean_session
     from kinlog.stages.fuse import FuseParams, fuse
 
-    initial = {s: r.skeletons for s, r in clean_session(read_raw(session / "raw.mcap"), CleanParams.passthrough()).items()}
+    cleaned = clean_session(read_raw(session / "raw.mcap"), CleanParams.passthrough())
+    initial = {s: r.skeletons for s, r in cleaned.items()}
     res = align_session(initial, AlignParams(), calibrations=read_calibrations(session / "aligned.mcap"),
                         use_calibration_clocks=True)
     order = list(read_skeletons(session / "aligned.initial.mcap", "aligned"))

@@ -244,7 +244,7 @@ def _peak(curve: np.ndarray) -> tuple[int, float, float, float] | None:
     val = float(y1 - 0.25 * (y0 - y2) * d)
     # other local maxima (and the window edges) compete with the peak
     inner = (c[1:-1] >= c[:-2]) & (c[1:-1] >= c[2:])
-    cand = list(np.flatnonzero(inner) + 1) + [0, c.size - 1]
+    cand = [int(j) for j in np.flatnonzero(inner) + 1] + [0, c.size - 1]
     # the peak's immediate neighbours are its own flanks, not competitors
     others = [c[j] for j in cand if abs(j - i) > 1]
     second = max(others) if others else -1.0
@@ -613,7 +613,7 @@ def _margin(s: str, cand_s: np.ndarray, chosen: dict[str, float], curves: dict[t
     trial[s] = alts
     loss = (mine - _total(curves, trial, s)) / max(n_pairs, 1)
     margin = float(loss.min())
-    near = [o for o, lo in zip(alts, loss) if lo < params.coarse_min_margin] + [chosen[s]]
+    near = [o for o, lo in zip(alts, loss, strict=True) if lo < params.coarse_min_margin] + [chosen[s]]
     prior_ok = [o for o in near if abs(o - params.search_center_s) <= params.prior_window_s]
     if margin < params.coarse_min_margin and len(prior_ok) == 1:
         # ambiguous, but one candidate is where roughly synchronised host clocks put
@@ -959,7 +959,7 @@ def _window_offsets(bs: np.ndarray, centre_m: int, chan_w: np.ndarray, lay: _Lay
             # follow the drift: predict this window's offset from the last accepted ones
             tt, oo = np.array(wt[-20:]), np.array(wo[-20:])
             pred = np.polyval(np.polyfit(tt, oo, 1), a + w / 2 + oo[-1]) if tt.size >= 3 else oo[-1]
-            c_m = int(round((pred - lay.center_s) / dt))
+            c_m = int(round(float((pred - lay.center_s) / dt)))
         sl = lay.around(c_m)
         if sl.start < 0 or sl.stop > lay.n_full or j >= n_blocks:
             log.info("%s: drift window at %.0f s left the offset search range", name, a)

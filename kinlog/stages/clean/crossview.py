@@ -400,6 +400,7 @@ def _consensus(s: str, others: list[str], rnd: _Round) -> _Consensus:
             tw.gather(c, x, ok, inf, sg, own.positions[c], own.valid[c], cons[c], var[c], params, rnd.detecting)
     rule = np.where(np.isfinite(cons).all(axis=2), Rule.CONSENSUS, Rule.NONE).astype(np.int8)
     if tw is not None:
+        assert rnd.bone_lengths is not None  # set whenever the two-others rule is on
         tw.finish(cons, var, rule, own.positions, own.state != TrackingState.TRACKED, rnd.js.bone_index,
                   rnd.bone_lengths, params, rnd.detecting)
     return _Consensus(cons, var, rule, None if tw is None else tw.bones_fit)
@@ -514,7 +515,7 @@ class _TwoOthers:
                         0.5 * (own + a)), (self.two & (d_ob <= ag), 0.5 * (own + b))):
             m_ = m_ & ~np.isfinite(track).all(axis=2)
             track[m_] = val[m_]
-        track_ok = np.isfinite(track).all(axis=2)
+        track_ok = np.asarray(np.isfinite(track).all(axis=2))
         share = window_share(self.agree, self.compared, params.window_frames)
         s_ab = np.take_along_axis(share[1:], self.ia, axis=0)
         errs = (bone_error(own, self.nb, bones, lengths), bone_error(a, self.nb, bones, lengths),

@@ -66,7 +66,8 @@ def session_bone_lengths(positions: list[np.ndarray], ok: list[np.ndarray], bone
     positions: per sensor float64 (n_i, J, 3); ok: per sensor bool (n_i, J); bones (n_bones, 2)."""
     out = np.full(len(bones), np.nan)
     for b, (u, v) in enumerate(bones):
-        ls = [np.linalg.norm(p[m, u] - p[m, v], axis=1) for p, o in zip(positions, ok) if (m := o[:, u] & o[:, v]).any()]
+        ls = [np.linalg.norm(p[m, u] - p[m, v], axis=1)
+              for p, o in zip(positions, ok, strict=True) if (m := o[:, u] & o[:, v]).any()]
         if ls:
             out[b] = float(np.median(np.concatenate(ls)))
     return out
@@ -127,7 +128,7 @@ def _track_at(track: np.ndarray, track_ok: np.ndarray, half: int) -> tuple[np.nd
 def decide(o: np.ndarray, o_inf: np.ndarray, a: np.ndarray, b: np.ndarray, a_inf: np.ndarray, b_inf: np.ndarray,
            wa: np.ndarray, wb: np.ndarray, two: np.ndarray, track: np.ndarray, track_ok: np.ndarray,
            bone_err: tuple[np.ndarray, np.ndarray, np.ndarray], share: tuple[np.ndarray, np.ndarray, np.ndarray],
-           params) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001 (CrossViewParams)
+           params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001 (CrossViewParams)
     """The anchor and the deciding rule of every joint-frame where exactly two others have the
     joint (``two``, bool (n, J)); arrays are (n, J, 3) positions or (n, J) per joint-frame.
 

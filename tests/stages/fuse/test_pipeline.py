@@ -60,7 +60,8 @@ def test_default_against_truth_on_simulated_sessions(sim_sessions: list) -> None
         r_avg.append(e["kinlog"] / e["average"])
         r_single.append(e["kinlog"] / min(singles))
         r_paper.append(e["awf-paper"] / e["average"])
-        assert coverage(fuse(aligned, FuseParams()).fused) >= coverage(fuse(aligned, FuseParams(method="average")).fused)
+        averaged = fuse(aligned, FuseParams(method="average")).fused
+        assert coverage(fuse(aligned, FuseParams()).fused) >= coverage(averaged)
     assert np.mean(r_avg) < 0.84 and max(r_avg) < 0.88
     assert np.mean(r_single) <= 0.55
     assert np.mean(r_paper) > 1.0  # the paper's estimator is worse than the plain average here

@@ -93,7 +93,7 @@ def _expected_x(off: np.ndarray) -> np.ndarray:
 
 def test_builtins_in_their_order_and_the_package_lists_them():
     assert registry.names()[:6] == BUILTIN
-    assert fuse_stage.METHODS == registry.names()
+    assert registry.names() == fuse_stage.METHODS
     assert registry.streaming_names()[:6] == BUILTIN
 
 
