@@ -15,11 +15,6 @@ import kinlog
 MAX_LINES = 80
 PACKAGE = Path(kinlog.__file__).parent
 
-# Functions over the limit that other lanes of issue 13 are splitting in this wave
-# ("path::qualified name", path relative to the package): drop an entry once it is split.
-ALLOWED = {
-    "report/build.py::build_report",  # C
-}
 
 
 def body_lines(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
@@ -83,10 +78,6 @@ def test_body_lines_by_hand() -> None:
 
 
 def test_no_function_is_longer_than_80_lines() -> None:
-    new = {k: n for k, n in long_functions().items() if k not in ALLOWED}
-    assert not new, f"split these along their steps (body lines without the docstring > {MAX_LINES}): {new}"
+    long = long_functions()
+    assert not long, f"split these along their steps (body lines without the docstring > {MAX_LINES}): {long}"
 
-
-def test_the_allowlist_names_only_functions_still_too_long() -> None:
-    stale = sorted(ALLOWED - set(long_functions()))
-    assert not stale, f"split or gone: remove from ALLOWED: {stale}"
