@@ -144,6 +144,27 @@ def _digest_text(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _leaves(value: object, prefix: str = "") -> dict[str, object]:
+    """Dotted path -> leaf value of a JSON document."""
+    if isinstance(value, dict):
+        return {k: v for key, item in value.items() for k, v in _leaves(item, f"{prefix}{key}.").items()}
+    if isinstance(value, list):
+        return {k: v for i, item in enumerate(value) for k, v in _leaves(item, f"{prefix}{i}.").items()}
+    return {prefix.rstrip("."): value}
+
+
+def json_differences(old_text: str, new_text: str) -> str:
+    """How two JSON documents differ: changed leaves, the largest numeric differences, where."""
+    old, new = _leaves(json.loads(old_text)), _leaves(json.loads(new_text))
+    changed = sorted(k for k in set(old) | set(new) if old.get(k, "<absent>") != new.get(k, "<absent>"))
+    numeric = [(k, old[k], new[k]) for k in changed if isinstance(old.get(k), float) and isinstance(new.get(k), float)]
+    worst_abs = max((abs(a - b) for _, a, b in numeric), default=0.0)
+    worst_rel = max((abs(a - b) / max(abs(a), abs(b)) for _, a, b in numeric if a or b), default=0.0)
+    where = sorted({".".join(k.split(".")[:2]) for k in changed})
+    return (f"{len(changed)} of {len(old)} values changed ({len(changed) - len(numeric)} not numeric); "
+            f"largest difference {worst_abs:.3g} absolute, {worst_rel:.3g} relative; in {', '.join(where)}")
+
+
 def compare(before: dict, after: dict, strict: bool) -> int:
     problems = 0
     for session in sorted(set(before) | set(after)):
@@ -151,17 +172,20 @@ def compare(before: dict, after: dict, strict: bool) -> int:
         for fname in sorted(set(old) | set(new)):
             if fname not in old or fname not in new:
                 side = "new only" if fname not in old else "old only"
-                print(f"{session}/{fname}: {side}")  # noqa: T201
+                print(f"{session}/{fname}: {side}")
                 problems += strict
                 continue
             a, b = dict(old[fname]), dict(new[fname])
+            detail = ""
             if "text" in a:
+                if fname.endswith(".json") and a["text"] != b["text"]:
+                    detail = ": " + json_differences(a["text"], b["text"])
                 a, b = {"text": _digest_text(a["text"])}, {"text": _digest_text(b["text"])}
             diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             if diff:
                 problems += 1
-                print(f"{session}/{fname}: DIFFERENT in {', '.join(diff)}")  # noqa: T201
-    print("identical" if problems == 0 else f"{problems} difference(s)")  # noqa: T201
+                print(f"{session}/{fname}: DIFFERENT in {', '.join(diff)}{detail}")
+    print("identical" if problems == 0 else f"{problems} difference(s)")
     return 0 if problems == 0 else 1
 
 
@@ -179,7 +203,7 @@ def main() -> int:
         prints = run_sessions(Path(tmp), args.ntu, renames)
     if args.save:
         args.save.write_text(json.dumps(prints, indent=1, sort_keys=True), encoding="utf-8")
-        print(f"saved fingerprints of {len(prints)} sessions to {args.save}")  # noqa: T201
+        print(f"saved fingerprints of {len(prints)} sessions to {args.save}")
         return 0
     before = json.loads(args.check.read_text(encoding="utf-8"))
     return compare(before, prints, args.strict)
