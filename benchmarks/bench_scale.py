@@ -13,7 +13,7 @@ Cases (issue 18 targets), all measured in one run of this script:
    <= 4x, paper <= 3x, default without rerun logs and report <= 2x.
 2. the report alone (figures and ``report.rrd`` on) of sessions of ``--minutes`` (default 1, 5
    and 20 minutes), each in a fresh interpreter after the stages ran (once, untimed): CPU and
-   wall seconds and the child's peak RSS (``ru_maxrss``), and the stages' own CPU and peak
+   wall seconds and the child's peak RSS (``VmHWM``), and the stages' own CPU and peak
    RSS in another child. A straight line through the two longest sessions gives the 1-hour
    projection (targets: the report <= 10 s, the whole run <= 60 s and <= 1.5 GB).
 
@@ -132,8 +132,10 @@ else:
     pl = load_pipeline(sys.argv[3])
     pl = dataclasses.replace(pl, report=dataclasses.replace(pl.report, enabled=False))
     run_session(pl, session, force=True, rrd=True)
+# VmHWM, not ru_maxrss: a forked child's ru_maxrss starts at its parent's RSS and survives exec
+hwm = [int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmHWM:")]
 print(json.dumps({"cpu": time.process_time() - c0, "wall": time.perf_counter() - w0,
-                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "rss_mb": (hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024}))
 """
 
 

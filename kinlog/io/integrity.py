@@ -20,7 +20,6 @@ from typing import Any
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.records import Chunk, ChunkIndex, Message
-from mcap.stream_reader import breakup_chunk
 
 from kinlog.errors import InputError
 
@@ -101,6 +100,38 @@ def verify_file(path: str | Path) -> None:
     _verified.add(key)
 
 
+# (path, size, mtime, inode) -> (summary, metadata records) of files opened in this process,
+# the most recent last; a run opens each file several times (provenance, freshness, reading)
+_summaries: dict[tuple[str, int, int, int], tuple[Any, dict[str, dict[str, str]]]] = {}
+_SUMMARIES_KEPT = 16
+
+
+def file_key(path: Path) -> tuple[str, int, int, int]:
+    """What identifies an unchanged file: resolved path, size, mtime (ns), inode (a file
+    replaced by an atomic rename has a new inode)."""
+    st = path.stat()
+    return str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def read_summary(path: Path) -> tuple[Any, dict[str, dict[str, str]]]:
+    """(mcap Summary or None, metadata name -> record) of an MCAP file, parsed once per
+    unchanged file in this process (``file_key``). Raises what mcap's reader raises."""
+    from mcap.reader import make_reader
+
+    key = file_key(path)
+    hit = _summaries.pop(key, None)
+    if hit is None:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        hit = (summary, meta)
+    _summaries[key] = hit
+    while len(_summaries) > _SUMMARIES_KEPT:
+        _summaries.pop(next(iter(_summaries)))
+    return hit[0], {k: dict(v) for k, v in hit[1].items()}
+
+
 def damaged_data_error(path: Path, fh: Any) -> InputError:
     """The error for a data section whose CRC does not match: the first chunk that fails its
     own check is named; otherwise the damage is outside the chunks."""
@@ -133,10 +164,67 @@ def chunk_error(path: Path, summary: Any, ci: ChunkIndex, err: BaseException) ->
                       f"(log time {ci.message_start_time}..{ci.message_end_time} ns); {recover_hint(path)}")
 
 
-def _read_chunk(fh: Any, ci: ChunkIndex) -> list[Any]:
+def _read_chunk(fh: Any, ci: ChunkIndex, wanted: set[int] | None = None) -> list[Message]:
+    """The Message records of the chunk ``ci`` points at (of the channels in ``wanted``; all when
+    None), its CRC checked."""
     fh.seek(ci.chunk_start_offset + 1 + 8)
     chunk = Chunk.read(ReadDataStream(fh))
-    return breakup_chunk(chunk, validate_crc=True)
+    return chunk_messages(chunk, wanted)
+
+
+_RECORD = struct.Struct("<BQ")  # opcode, record length
+_MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_OP_MESSAGE = 0x05
+
+
+def chunk_messages(chunk: Chunk, wanted: set[int] | None = None) -> list[Message]:
+    """The Message records of a chunk, in their order, as ``mcap.stream_reader.breakup_chunk``
+    with ``validate_crc=True`` reads them, but parsed with ``struct`` over the decompressed
+    bytes (mcap's record-by-record stream reader was a seventh of a run's time) and only for
+    the channels in ``wanted`` (all when None). Schema and channel records inside a chunk are
+    skipped (the summary has them). Raises mcap's CRCValidationError, EndOfFile for a record
+    cut short, UnsupportedCompressionError, or the decompressor's error."""
+    from mcap.exceptions import EndOfFile
+
+    data = _decompressed(chunk)
+    out: list[Message] = []
+    pos, n = 0, len(data)
+    head, msg = _RECORD.size, _MESSAGE.size
+    while pos < n:
+        if pos + head > n:
+            raise EndOfFile()
+        op, length = _RECORD.unpack_from(data, pos)
+        body, pos = pos + head, pos + head + length
+        if pos > n:
+            raise EndOfFile()
+        if op != _OP_MESSAGE:
+            continue
+        if length < msg:
+            raise EndOfFile()
+        cid, seq, log_time, pub_time = _MESSAGE.unpack_from(data, body)
+        if wanted is None or cid in wanted:
+            out.append(Message(channel_id=cid, log_time=log_time, data=data[body + msg:pos], publish_time=pub_time,
+                               sequence=seq))
+    return out
+
+
+def _decompressed(chunk: Chunk) -> bytes:
+    """The chunk's records, decompressed and CRC-checked as mcap's ``get_chunk_data_stream`` does
+    (which is used for lz4 and raises UnsupportedCompressionError for an unknown compression)."""
+    from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
+
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = bytes(chunk.data)
+    else:
+        stream, _ = get_chunk_data_stream(chunk, validate_crc=True)
+        return bytes(stream.read(-1))
+    if chunk.uncompressed_crc != 0:
+        crc = zlib.crc32(data)
+        if crc != chunk.uncompressed_crc:
+            raise CRCValidationError(expected=chunk.uncompressed_crc, actual=crc, record=chunk)
+    return data
 
 
 def iter_chunk_messages(path: Path, fh: Any, summary: Any, channel_ids: Iterable[int]) -> Iterator[Message]:
@@ -161,9 +249,7 @@ def iter_chunk_messages(path: Path, fh: Any, summary: Any, channel_ids: Iterable
         if ci.message_index_offsets and not wanted.intersection(ci.message_index_offsets):
             continue
         try:
-            records = _read_chunk(fh, ci)
+            records = _read_chunk(fh, ci, wanted)
         except READ_ERRORS as err:
             raise chunk_error(path, summary, ci, err) from err
-        for rec in records:
-            if isinstance(rec, Message) and rec.channel_id in wanted:
-                yield rec
+        yield from records

@@ -10,12 +10,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.reader import make_reader
 from mcap.records import Channel, Schema
 
 from kinlog.errors import EmptyInputError, InputError, KinlogError, SchemaError
 from kinlog.io import codec
-from kinlog.io.integrity import READ_ERRORS, iter_chunk_messages, recover_hint, verify_file
+from kinlog.io.integrity import READ_ERRORS, iter_chunk_messages, read_summary, recover_hint, verify_file
 from kinlog.io.provenance import PROVENANCE, SUMMARY, Provenance
 from kinlog.schemas import kinlog_pb2 as pb
 from kinlog.types import Calibration, FusionWeights, RawBodies, Reference, SensorInfo, Skeletons, Truth
@@ -71,13 +70,8 @@ class Recording:
             except READ_ERRORS as err:
                 raise InputError(f"{self.path}: corrupt MCAP ({type(err).__name__}: {err}); "
                                  f"{recover_hint(self.path)}") from err
-        try:
-            with open(self.path, "rb") as fh:
-                reader = make_reader(fh)
-                summary = reader.get_summary()
-                self.metadata_records: dict[str, dict[str, str]] = {
-                    m.name: dict(m.metadata) for m in reader.iter_metadata()
-                }
+        try:  # parsed once per unchanged file in a process (kinlog.io.integrity.read_summary)
+            summary, self.metadata_records = read_summary(self.path)
         except READ_ERRORS as err:
             raise InputError(f"{self.path}: corrupt MCAP ({err}); {recover_hint(self.path)}") from err
         if summary is None:

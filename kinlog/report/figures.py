@@ -41,6 +41,40 @@ def _t(t_ns: np.ndarray, t0: int) -> np.ndarray:
     return (np.asarray(t_ns, dtype=np.int64) - t0) / 1e9
 
 
+# A line of more points than this is drawn from its envelope: a 9-inch panel at 110 dpi is
+# ~1000 pixels wide, so 2 x 2000 points keep every pixel column's extremes. Shorter series
+# (2 min 13 s at 30 Hz) are drawn as they are, point for point.
+MAX_LINE_POINTS = 4000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) unchanged when ``len(t) <= max_points``; otherwise, per bucket of consecutive
+    samples (``max_points // 2`` buckets), its smallest and its largest value at their own
+    times, in time order: what a line of every sample shows at the figure's resolution. NaN
+    values are skipped; a bucket of NaN only gives two NaN (the line keeps its gap).
+
+    t float64 (n,) ascending, y float64 (n,); returns float64 arrays of at most ``max_points``.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    n = len(t)
+    if n <= max_points:
+        return t, y
+    k = -(-n // (max_points // 2))  # samples per bucket
+    nb = -(-n // k)
+    pad = nb * k - n
+    yy = np.concatenate([y, np.full(pad, np.nan)]).reshape(nb, k)
+    finite = np.isfinite(yy)
+    lo = np.where(finite, yy, np.inf).argmin(axis=1)
+    hi = np.where(finite, yy, -np.inf).argmax(axis=1)
+    first, second = np.minimum(lo, hi), np.maximum(lo, hi)
+    idx = (np.arange(nb)[:, None] * k + np.stack([first, second], axis=1)).ravel()
+    empty = np.repeat(~finite.any(axis=1), 2)
+    idx = np.minimum(idx, n - 1)  # the padded tail's all-NaN bucket points at a real time
+    out_y = np.where(empty, np.nan, y[idx])
+    return t[idx], out_y
+
+
 def knee_angle_figure(rep: Report, path: Path) -> bool:
     ref = rep.data["session"].get("reference")
     panels = [(f"{ref} initial data", f"{ref}/initial")] + [(m, m) for m in METHODS] + [("truth", "truth")]
@@ -52,8 +86,8 @@ def knee_angle_figure(rep: Report, path: Path) -> bool:
     fig, axes = plt.subplots(len(panels), 1, figsize=(9, 1.9 * len(panels) + 0.6), sharex=True, squeeze=False)
     for ax, (title, key) in zip(axes[:, 0], panels, strict=True):
         s = rep.series[key]
-        ax.plot(_t(s.t_ns, t0), s.knee_flexion_left_deg if s.knee_flexion_left_deg is not None
-                else 180.0 - s.knee_left_deg, lw=0.9)
+        ax.plot(*envelope(_t(s.t_ns, t0), s.knee_flexion_left_deg if s.knee_flexion_left_deg is not None
+                          else 180.0 - s.knee_left_deg), lw=0.9)
         per = _periodicity(rep, key)
         ax.set_title(title + (f"  (periodicity {per:.2f})" if per is not None else ""), fontsize=9, loc="left")
         ax.set_ylabel("flexion (deg)")
@@ -115,9 +149,9 @@ def weights_figure(rep: Report, path: Path) -> bool:
         ok = np.isfinite(col).any(axis=1)
         mean = np.full(len(t), np.nan)
         mean[ok] = np.nanmean(col[ok], axis=1)
-        axes[0].plot(t, mean, lw=0.8, label=s)
+        axes[0].plot(*envelope(t, mean), lw=0.8, label=s)
         if knee is not None:
-            axes[1].plot(t, w.weights[:, i, knee], lw=0.8, label=s)
+            axes[1].plot(*envelope(t, w.weights[:, i, knee]), lw=0.8, label=s)
     axes[0].set_title("kinlog fusion: mean weight of each sensor over the joints it contributes", fontsize=9, loc="left")
     axes[1].set_title("weight of each sensor for the left knee", fontsize=9, loc="left")
     for ax in axes:
