@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import itertools
 import json
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import replace
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import numpy as np
 from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType
 from mcap.writer import Writer as RawMcapWriter
@@ -105,16 +109,19 @@ class McapOut:
                 topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=self._schemas[name])
         return self._channels[topic]
 
-    def write(self, topic: str, items: list[tuple[int, Any]], msg_type: Any = None) -> None:
-        """Write (log_time_ns, protobuf message or its serialized bytes) pairs on one topic.
+    def write(self, topic: str, items: Iterable[tuple[int, Any]], msg_type: Any = None) -> None:
+        """Write (log_time_ns, protobuf message or its serialized bytes) pairs on one topic
+        (a list, or an iterator: ``_in_blocks`` encodes a long series block by block).
 
         ``msg_type`` (the protobuf class) is needed for bytes; for messages it is their type.
         """
         if self._writer is None:
             raise OutputError(f"{self.path}: writer used outside its with block")
-        if not items:
+        it = iter(items)
+        head = next(it, None)
+        if head is None:
             return
-        first = items[0][1]
+        first = head[1]
         if msg_type is None:
             if isinstance(first, bytes):
                 kind, _ = codec.topic_kind(topic)
@@ -125,8 +132,8 @@ class McapOut:
         writer = self._writer
         add = writer.add_message
         writer.flush()  # a chunk holds one channel: a damaged chunk names one channel and time range
-        chunk_t0 = items[0][0]
-        for t, m in items:
+        chunk_t0 = head[0]
+        for t, m in itertools.chain((head,), it):
             if t - chunk_t0 >= CHUNK_NS:
                 writer.flush()
                 chunk_t0 = t
@@ -146,16 +153,19 @@ class McapOut:
         self.write(codec.raw_topic(raw.sensor), codec.encode_raw(raw))
 
     def write_skeletons(self, prefix: str, sk: Skeletons) -> None:
-        self.write(codec.stage_topic(prefix, sk.sensor), codec.encode_skeletons(sk))
+        self.write(codec.stage_topic(prefix, sk.sensor),
+                   _in_blocks(sk.n_frames, lambda r: codec.encode_skeletons(_rows(sk, r))))
 
     def write_calibration(self, cal: Calibration, log_time: int) -> None:
         self.write(codec.calibration_topic(cal.sensor), [codec.encode_calibration(cal, log_time)])
 
     def write_fused(self, sk: Skeletons, method: str, n_sensors: Any) -> None:
-        self.write(codec.FUSED_TOPIC, codec.encode_fused(sk, method, n_sensors))
+        ns = np.asarray(n_sensors)
+        self.write(codec.FUSED_TOPIC, _in_blocks(sk.n_frames, lambda r: codec.encode_fused(_rows(sk, r), method, ns[r])))
 
     def write_weights(self, w: FusionWeights) -> None:
-        self.write(codec.WEIGHTS_TOPIC, codec.encode_weights(w))
+        self.write(codec.WEIGHTS_TOPIC, _in_blocks(w.t_ns.shape[0], lambda r: codec.encode_weights(
+            replace(w, t_ns=w.t_ns[r], weights=w.weights[r], variances=w.variances[r]))))
 
     def write_truth(self, truth: Truth) -> None:
         for topic, items in codec.encode_truth(truth).items():
@@ -165,3 +175,19 @@ class McapOut:
         """``/reference/info`` and ``/reference/body`` (mocap ground truth)."""
         for topic, items in codec.encode_reference(ref).items():
             self.write(topic, items)  # type: ignore[arg-type]
+
+
+BLOCK_FRAMES = 4096  # frames encoded at once: a long series' messages never all exist as bytes together
+
+
+def _in_blocks(n: int, encode: Callable[[slice], list[tuple[int, Any]]]) -> Iterator[tuple[int, Any]]:
+    """The (log time, bytes) pairs of ``n`` frames, ``encode``d ``BLOCK_FRAMES`` at a time (the
+    bytes of a frame do not depend on the others, so the messages are those of one encoding)."""
+    for a in range(0, n, BLOCK_FRAMES):
+        yield from encode(slice(a, min(n, a + BLOCK_FRAMES)))
+
+
+def _rows(sk: Skeletons, r: slice) -> Skeletons:
+    """The frames ``r`` of a series (views, no copy)."""
+    return replace(sk, t_ns=sk.t_ns[r], positions=sk.positions[r], valid=sk.valid[r], reason=sk.reason[r],
+                   state=sk.state[r], correction=sk.correction[r], body_id=sk.body_id[r])
