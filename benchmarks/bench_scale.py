@@ -42,8 +42,8 @@ sys.path.insert(0, str(HERE))
 REPO = HERE.parent
 CACHE = HERE / "results"
 
-from _common import table  # noqa: E402
-from bench_pipeline import clear_outputs, simulate_session  # noqa: E402
+from _common import table
+from bench_pipeline import clear_outputs, simulate_session
 
 TARGETS = {"default": 4.0, "paper": 3.0, "default, no rrd, no report": 2.0}
 REPORT_HOUR_TARGET_S = 10.0
@@ -65,7 +65,7 @@ def floor(raw: Path) -> dict[str, float]:
     with open(raw, "rb") as fh:
         items = [(c.topic, d, m.log_time) for _s, c, m, d in
                  make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=False)]
-    c1, w1 = _clock()
+    c1 = time.process_time()
     folder = Path(tempfile.mkdtemp())
     with open(folder / "bare.mcap", "wb") as fh:
         w = Writer(fh)
@@ -96,9 +96,9 @@ def bench_ratios(seconds: float, repeat: int) -> list[dict]:
     cases = _pipelines()
     run_session(cases["default"][0], session, force=True, rrd=True)  # warm-up: imports, caches of code
     fl = min((floor(session / "raw.mcap") for _ in range(max(repeat, 3))), key=lambda f: f["cpu"])
-    rows = [{"case": f"floor: bare read + write of raw.mcap ({fl['messages']} messages)", "cpu": fl["cpu"],
-             "wall": fl["wall"], "ratio": 1.0, "target": "-", "ok": None,
-             "note": f"read {fl['read_cpu']:.2f} s + write {fl['write_cpu']:.2f} s CPU"}]
+    rows = [_show({"case": f"floor: bare read + write of raw.mcap ({fl['messages']} messages)", "cpu": fl["cpu"],
+                   "wall": fl["wall"], "ratio": 1.0, "target": "-", "ok": None,
+                   "note": f"read {fl['read_cpu']:.2f} s + write {fl['write_cpu']:.2f} s CPU"})]
     for name, (pl, rrd) in cases.items():
         best: tuple[float, float, dict] | None = None
         for _ in range(repeat):
@@ -110,9 +110,9 @@ def bench_ratios(seconds: float, repeat: int) -> list[dict]:
                 best = (c1 - c0, w1 - w0, {s.stage: round(s.seconds, 2) for s in run.stages})
         assert best is not None
         ratio = best[0] / fl["cpu"]
-        rows.append({"case": f"run {name} ({seconds:g} s, 5 sensors)", "cpu": best[0], "wall": best[1],
-                     "ratio": ratio, "target": f"<= {TARGETS[name]:g}x", "ok": ratio <= TARGETS[name],
-                     "note": f"steps wall s {best[2]}"})
+        rows.append(_show({"case": f"run {name} ({seconds:g} s, 5 sensors)", "cpu": best[0], "wall": best[1],
+                           "ratio": ratio, "target": f"<= {TARGETS[name]:g}x", "ok": ratio <= TARGETS[name],
+                           "note": f"steps wall s {best[2]}"}))
     return rows
 
 
@@ -157,10 +157,10 @@ def bench_lengths(minutes: list[float]) -> list[dict]:
         st = _child(session, "stages")
         rep = _child(session, "report")
         points.append((m, st, rep))
-        rows.append({"case": f"{m:g}-minute session: stages (rrd on)", "cpu": st["cpu"], "wall": st["wall"],
-                     "target": "-", "ok": None, "note": f"peak RSS {st['rss_mb']:.0f} MB"})
-        rows.append({"case": f"{m:g}-minute session: report (figures, rrd)", "cpu": rep["cpu"], "wall": rep["wall"],
-                     "target": "-", "ok": None, "note": f"peak RSS {rep['rss_mb']:.0f} MB"})
+        rows.append(_show({"case": f"{m:g}-minute session: stages (rrd on)", "cpu": st["cpu"], "wall": st["wall"],
+                           "target": "-", "ok": None, "note": f"peak RSS {st['rss_mb']:.0f} MB"}))
+        rows.append(_show({"case": f"{m:g}-minute session: report (figures, rrd)", "cpu": rep["cpu"],
+                           "wall": rep["wall"], "target": "-", "ok": None, "note": f"peak RSS {rep['rss_mb']:.0f} MB"}))
     if len(points) >= 2:
         (m1, s1, r1), (m2, s2, r2) = points[-2], points[-1]
 
@@ -175,6 +175,13 @@ def bench_lengths(minutes: list[float]) -> list[dict]:
                      "note": f"whole run {run_h:.0f} s CPU (target <= {HOUR_TARGET_S:g} s), peak RSS {rss_h:.0f} MB "
                              f"(target <= {HOUR_TARGET_MB:g} MB); a projection, not a measurement"})
     return rows
+
+
+def _show(row: dict) -> dict:
+    """Print one measured row at once (a long run's figures survive an interrupted run)."""
+    print(f"{row['case']}: {row['cpu']:.2f} s CPU, {row['wall']:.2f} s wall"
+          + (f", {row['ratio']:.2f}x the floor" if "ratio" in row else "") + f"; {row.get('note', '')}", flush=True)
+    return row
 
 
 def main(seconds: float = 50.0, repeat: int = 1, minutes: tuple[float, ...] = (1.0, 5.0, 20.0),

@@ -34,7 +34,7 @@ def test_blocks_write_the_same_bytes(tmp_path, monkeypatch):
     assert (tmp_path / "blocks.mcap").read_bytes() == (tmp_path / "whole.mcap").read_bytes()
     back = read_skeletons(tmp_path / "blocks.mcap", "aligned")["kinect2"]
     np.testing.assert_array_equal(back.positions, sk.positions)
-    f, method, ns_back = read_fused(tmp_path / "blocks.mcap")
+    f, _method, ns_back = read_fused(tmp_path / "blocks.mcap")
     np.testing.assert_array_equal(f.positions, fused.positions)
     np.testing.assert_array_equal(ns_back, ns)
     np.testing.assert_array_equal(read_weights(tmp_path / "blocks.mcap").weights, w.weights)
