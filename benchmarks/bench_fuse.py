@@ -19,7 +19,7 @@ import numpy as np
 from kinlog.stages.fuse import METHODS, FuseParams, StreamingFuser, fuse
 from kinlog.stages.fuse import methods as m
 from kinlog.stages.fuse.core import fuse_stacked, stack
-from kinlog.stages.fuse.params import KinlogParams
+from kinlog.stages.fuse.params import PairwiseVarianceParams
 from kinlog.testing.aligned import default_mix, rmse, synth_session
 
 
@@ -79,8 +79,8 @@ def bench_paper_estimator() -> None:
         x[:, 2, :, 2] -= bias_cm / 100
         valid = np.ones(x.shape[:3], bool)
         paper, nf = m.awf_paper_variances(x, valid, 1e-12)
-        pair, _ = m.kinlog_variances(x, valid, KinlogParams(window_frames=3000, centered=True, shrink_samples=0.0),
-                                     1e-12)  # the estimator itself, without the shrinkage
+        whole = PairwiseVarianceParams(window_frames=3000, centered=True, shrink_samples=0.0)
+        pair, _ = m.pairwise_variances(x, valid, whole, 1e-12)  # the estimator itself, without the shrinkage
         ep = paper[-1, :, 0] / true
         ek = pair[1500, :, 0] / true
         print(f"  centre z={centre[2]:.1f} m, bias +-{bias_cm:.1f} cm: paper/true = {np.array2string(ep, precision=2)}"
@@ -114,17 +114,19 @@ def bench_accuracy(seeds: list[int], duration: float) -> None:
     print(f"== accuracy vs truth: simulate -> clean -> align -> fuse, {duration:.0f} s sessions, default faults")
     sessions = _sim_sessions(seeds, duration)
     variants = {m_: FuseParams(method=m_, sensor="kinect3") for m_ in METHODS}
-    kp = KinlogParams()
-    variants["kinlog centred var window"] = replace(FuseParams(), kinlog=replace(kp, centered=True))
-    variants["kinlog no shrinkage"] = replace(FuseParams(), kinlog=replace(kp, shrink_samples=0.0))
+    kp = PairwiseVarianceParams()
+    variants["kinlog centred var window"] = replace(FuseParams(), pairwise_variance=replace(kp, centered=True))
+    variants["kinlog no shrinkage"] = replace(FuseParams(), pairwise_variance=replace(kp, shrink_samples=0.0))
     variants["kinlog r per class (fixed)"] = replace(FuseParams(),
-                                                     kinlog=replace(kp, cv=replace(kp.cv, r_source="class")))
-    variants["kinlog no pelvis bone"] = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, pelvis=False)))
-    variants["kinlog round 1 (none of 3)"] = replace(FuseParams(), kinlog=replace(
+                                                     pairwise_variance=replace(kp, cv=replace(kp.cv, r_source="class")))
+    variants["kinlog no pelvis bone"] = replace(FuseParams(),
+                                                pairwise_variance=replace(kp, cv=replace(kp.cv, pelvis=False)))
+    variants["kinlog round 1 (none of 3)"] = replace(FuseParams(), pairwise_variance=replace(
         kp, shrink_samples=0.0, cv=replace(kp.cv, r_source="class", pelvis=False)))
-    variants["kinlog cv, no bone proj."] = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, bones=False)))
-    variants["kinlog no smoother"] = replace(FuseParams(), kinlog=replace(kp, smoother="none"))
-    variants["kinlog old (SG9, centred)"] = replace(FuseParams(), kinlog=replace(
+    variants["kinlog cv, no bone proj."] = replace(FuseParams(),
+                                                   pairwise_variance=replace(kp, cv=replace(kp.cv, bones=False)))
+    variants["kinlog no smoother"] = replace(FuseParams(), pairwise_variance=replace(kp, smoother="none"))
+    variants["kinlog old (SG9, centred)"] = replace(FuseParams(), pairwise_variance=replace(
         kp, smoother="savgol", centered=True, shrink_samples=0.0))
     variants["kinlog no cross-view"] = replace(FuseParams(), consensus=replace(FuseParams().consensus, enabled=False))
     res: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}

@@ -20,8 +20,10 @@ def method_name(name: str) -> str:
     Raises:
         ParameterError: not registered; the message lists the registered names.
     """
+    from kinlog.params.fuse import OLD_METHOD_NAMES
     from kinlog.stages.fuse.registry import get
 
+    name = OLD_METHOD_NAMES.get(name, name)
     get(name)
     return name
 
@@ -34,8 +36,8 @@ def fuse(
     aligned: Path = typer.Argument(..., help="SESSION/aligned.mcap"),
     output: Path = typer.Option(..., "-o", "--output", help="SESSION/fused.mcap"),
     method: str | None = typer.Option(None, "--method", parser=method_name, metavar="METHOD",
-                                      help="a registered fusion method (default: kinlog; a wrong name "
-                                           "lists them)"),
+                                      help="a registered fusion method (default: pairwise-variance; a "
+                                           "wrong name lists them)"),
     sensor: str | None = typer.Option(None, "--sensor", help="the sensor for --method single (default: reference)"),
     pipeline: Path | None = typer.Option(None, "--pipeline", help="pipeline TOML; its [fuse] table is used"),
     rrd: Path | None = typer.Option(None, "--rrd", help="also write this fused.rrd"),

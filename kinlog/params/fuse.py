@@ -1,7 +1,7 @@
 """Fuse-stage parameters: typed frozen dataclasses, defaults in one place.
 
 A pipeline TOML ``[fuse]`` table maps 1:1 onto :class:`FuseParams` (nested dataclasses are
-nested tables: ``[fuse.consensus]``, ``[fuse.kinlog]``, ``[fuse.kalman]``, ``[fuse.confidence]``).
+nested tables: ``[fuse.consensus]``, ``[fuse.pairwise_variance]``, ``[fuse.kalman]``, ``[fuse.confidence]``).
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from kinlog.params.constraints import Interval, OneOf, Params, Rule, param
 
 R_SOURCES = ("estimate", "class")
-METHOD_NAMES = ("single", "average", "awf-paper", "confidence", "kalman", "kinlog")
+METHOD_NAMES = ("single", "average", "awf-paper", "confidence", "kalman", "pairwise-variance")
+OLD_METHOD_NAMES = {"kinlog": "pairwise-variance"}  # old name -> name: old pipelines and files still load
 SMOOTHERS = ("cv", "savgol", "none")
 
 
@@ -36,7 +37,7 @@ _NONNEG = Interval(float, 0, None, finite=True)
 @dataclass(frozen=True)
 class ConfidenceParams(Params):
     """Weights from the Kinect tracking state (method ``confidence``; also the variance inflation
-    of method ``kinlog``: an inferred joint's variance is divided by ``inferred``).
+    of method ``pairwise-variance``: an inferred joint's variance is divided by ``inferred``).
 
     Attributes:
         tracked: weight of a joint the sensor reported TRACKED.
@@ -60,7 +61,7 @@ class ConsensusParams(Params):
     other sensors' robust consensus in that frame (``Reason.CROSS_VIEW``).
 
     Attributes:
-        enabled: run the check (used by method ``kinlog``; other methods only when ``all_methods``).
+        enabled: run the check (used by method ``pairwise-variance``; other methods only when ``all_methods``).
         all_methods: also apply it before ``average``/``awf-paper``/``confidence``/``kalman``
             (off by default so the baselines stay as the paper describes them).
         max_dev_m: a joint farther than this from the consensus (coordinate-wise median of the
@@ -87,7 +88,7 @@ class ConsensusParams(Params):
 @dataclass(frozen=True)
 class CvSmootherParams(Params):
     """The windowed constant-velocity smoother of the fused series and the bone-length
-    projection (kinlog default; :mod:`kinlog.stages.fuse.smoother`, docs/fuse.md).
+    projection (the default method ``pairwise-variance``; :mod:`kinlog.stages.fuse.smoother`, docs/fuse.md).
 
     Per joint class (trunk: spine, neck, head, hips; arm: shoulders, elbows; hand: wrists,
     hands, hand tips, thumbs; knee; foot: ankles, feet) a white-acceleration spectral density
@@ -126,7 +127,7 @@ class CvSmootherParams(Params):
         bone_iterations: sweeps of the projection (>= 0; 0 = none).
     """
 
-    _section = "fuse.kinlog.cv"
+    _section = "fuse.pairwise_variance.cv"
 
     half_window: int = param(10, Interval(int, 0, 30))
     rate_hz: float = param(30.0, _POS)
@@ -161,7 +162,7 @@ class CvSmootherParams(Params):
 
 
 @dataclass(frozen=True)
-class KinlogParams(Params):
+class PairwiseVarianceParams(Params):
     """kinlog's default estimator: per-joint noise variances from pairwise differences between
     sensors, in a sliding window, solved by least squares (optionally inflated for inferred
     joints), then a fixed-lag state-space smoother and a bone-length projection (``cv``).
@@ -211,7 +212,7 @@ class KinlogParams(Params):
         cv: CvSmootherParams.
     """
 
-    _section = "fuse.kinlog"
+    _section = "fuse.pairwise_variance"
     _rules = (
         Rule(("smooth_frames", "centered"),
              lambda p: not (p.smooth_frames > 1 and p.centered and p.smooth_frames % 2 == 0),
@@ -267,7 +268,8 @@ class FuseParams(Params):
 
     Attributes:
         method: one of ``single``, ``average`` (the paper's AF), ``awf-paper`` (the paper's AWF,
-            eqs. 6 and 17-19), ``confidence``, ``kalman``, ``kinlog`` (default).
+            eqs. 6 and 17-19), ``confidence``, ``kalman``, ``pairwise-variance`` (default; its
+            old name ``kinlog`` is still accepted, docs/CHANGELOG.md).
         sensor: the sensor used by ``single`` ("" = the reference, i.e. the aligned frame name).
         var_floor_m2: variance estimates below this (zero or negative, which the paper's
             R_ii - R_ij gives) are raised to it and counted (``summary["floored"]``). 1e-6 m^2 is
@@ -278,11 +280,11 @@ class FuseParams(Params):
 
     _section = "fuse"
 
-    method: str = param("kinlog", OneOf(method_names))
+    method: str = param("pairwise-variance", OneOf(method_names), value_aliases=OLD_METHOD_NAMES)
     sensor: str = ""
     var_floor_m2: float = param(1e-6, _POS)
     consensus: ConsensusParams = param(factory=ConsensusParams)
-    kinlog: KinlogParams = param(factory=KinlogParams)
+    pairwise_variance: PairwiseVarianceParams = param(factory=PairwiseVarianceParams, aliases=("kinlog",))
     kalman: KalmanParams = param(factory=KalmanParams)
     confidence: ConfidenceParams = param(factory=ConfidenceParams)
     foxglove: bool = True

@@ -759,8 +759,8 @@ def meaningless_measures(params: Mapping[str, Any]) -> list[dict[str, str]]:
         method = d.get("method")
         if isinstance(method, str):
             # a parameter set holds every method's options; only the chosen method's own
-            # (FuseParams.kinlog for "kinlog"; none for "average") shape its output
-            own = d.get(method)
+            # (FuseParams.pairwise_variance for "pairwise-variance"; none for "average") shape its output
+            own = d.get(method.replace("-", "_"))
             top = {k: v for k, v in d.items() if not isinstance(v, dict)}
             d = {**top, **own} if isinstance(own, dict) else top
         flat = _flatten(d)

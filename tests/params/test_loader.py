@@ -126,8 +126,8 @@ def test_fuse_method_names_come_from_a_callable(monkeypatch: pytest.MonkeyPatch)
     ("[align.timesync]\nedge_guard_s = 0.3\n", "align.timesync.edge_guard_s"),
     ("[align.timesync]\nmax_offset_s = 20\n", "align.timesync.max_offset_s"),
     ("[align.rigid]\nmin_pairs = 500\nmax_pairs = 400\n", "align.rigid.max_pairs"),
-    ("[fuse.kinlog]\ncentered = true\nsmooth_frames = 8\n", "fuse.kinlog.smooth_frames"),
-    ("[fuse.kinlog.cv]\nhalf_window = 31\n", "fuse.kinlog.cv.half_window"),
+    ("[fuse.pairwise_variance]\ncentered = true\nsmooth_frames = 8\n", "fuse.pairwise_variance.smooth_frames"),
+    ("[fuse.pairwise_variance.cv]\nhalf_window = 31\n", "fuse.pairwise_variance.cv.half_window"),
     ("[fuse]\npreset = 'fast'\n", "fuse.preset"),
     ("[report]\nenabled = 1\n", "report.enabled"),
 ])

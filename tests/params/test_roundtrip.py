@@ -69,7 +69,7 @@ def test_the_strategies_cover_every_bounded_field() -> None:
     # the refusal test draws from this list: it must hold the stages' ranges, nested ones too
     keys = {k for stage, cls in STAGES for k, _ in intervals(cls, stage)}
     assert {"clean.kmeans.k", "clean.phase.toward_cos", "align.timesync.fine_window_s", "align.rigid.max_iter",
-            "fuse.kinlog.cv.half_window", "fuse.consensus.max_dev_m", "clean.unusable_fraction"} <= keys
+            "fuse.pairwise_variance.cv.half_window", "fuse.consensus.max_dev_m", "clean.unusable_fraction"} <= keys
     assert len(keys) > 80
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import Literal
 
@@ -106,7 +107,7 @@ def test_shipped_pipelines_load() -> None:
     # the paper converts into Kinect-3's frame: "auto" picks it on the paper's rig (tests/pipeline/test_rigs.py)
     assert paper.align.reference == "auto"
     default = load_pipeline(REPO / "pipelines" / "default.toml")
-    assert default.name == "default" and default.fuse.method == "kinlog"
+    assert default.name == "default" and default.fuse.method == "pairwise-variance"
     # default.toml spells out the stages' defaults; it must not drift from them
     assert default.clean == CleanParams() and default.fuse == FuseParams()
     assert default.align == AlignParams()
@@ -131,3 +132,22 @@ def test_generic_mapping_handles_optional_literal_and_tables() -> None:
         build_params(P, {"limit": "far"}, "x", "f.toml", use_module_hook=False)
     with pytest.raises(ParameterError, match=r"x\.bands\.knee must be an array of 2 values"):
         build_params(P, {"bands": {"knee": [1, 2, 3]}}, "x", "f.toml", use_module_hook=False)
+
+
+def test_the_old_name_of_the_default_fusion_still_loads(tmp_path: Path) -> None:
+    """``kinlog`` was the default fusion method's name and its table's: old pipeline files and
+    the provenance of old fused files read as ``pairwise-variance`` with the same values."""
+    from kinlog.stages.fuse.params import params_from_dict
+
+    old = tmp_path / "old.toml"
+    old.write_text('[pipeline]\nname = "old"\n[fuse]\nmethod = "kinlog"\n[fuse.kinlog]\nwindow_frames = 45\n')
+    new = tmp_path / "new.toml"
+    new.write_text('[pipeline]\nname = "old"\n[fuse]\nmethod = "pairwise-variance"\n'
+                   '[fuse.pairwise_variance]\nwindow_frames = 45\n')
+    a, b = load_pipeline(old), load_pipeline(new)
+    assert a.fuse.method == "pairwise-variance" and a.fuse.pairwise_variance.window_frames == 45
+    assert params_json(a.fuse) == params_json(b.fuse)
+    recorded = json.loads(params_json(b.fuse))
+    recorded["kinlog"] = recorded.pop("pairwise_variance")
+    recorded["method"] = "kinlog"  # as an old fused.mcap's provenance spells it
+    assert params_from_dict(recorded) == b.fuse

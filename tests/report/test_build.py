@@ -72,9 +72,9 @@ def test_meaningless_looks_only_at_the_chosen_methods_options():
 
     from kinlog.stages.fuse.params import FuseParams
 
-    on = FuseParams(method="kinlog")
-    off = dataclasses.replace(on, kinlog=dataclasses.replace(
-        on.kinlog, cv=dataclasses.replace(on.kinlog.cv, bones=False)))
+    on = FuseParams(method="pairwise-variance")
+    off = dataclasses.replace(on, pairwise_variance=dataclasses.replace(
+        on.pairwise_variance, cv=dataclasses.replace(on.pairwise_variance.cv, bones=False)))
     out = meaningless_measures({"kinlog": on, "RO+AF": FuseParams(method="average"),
                                 "RO+AWF": FuseParams(method="awf-paper"), "other": off})
     flagged = {m["method"] for m in out if m["measure"].startswith("methods.")}

@@ -34,7 +34,7 @@ def test_run_fuse_roundtrip(tmp_path: Path, aligned_mcap: tuple[Path, dict]) -> 
     direct = fuse(aligned, FuseParams())
     sk, method, n = read_fused(out)
     w = read_weights(out)
-    assert method == "kinlog" and sk.frame == "kinect3"
+    assert method == "pairwise-variance" and sk.frame == "kinect3"
     np.testing.assert_array_equal(sk.valid, direct.fused.valid)
     np.testing.assert_allclose(sk.positions[sk.valid], direct.fused.positions[direct.fused.valid])
     np.testing.assert_array_equal(n, direct.n_sensors)
@@ -42,7 +42,7 @@ def test_run_fuse_roundtrip(tmp_path: Path, aligned_mcap: tuple[Path, dict]) -> 
     assert w.sensors == tuple(aligned)
     rec = Recording(out)
     assert rec.provenance.session_id == "session-xyz" and rec.provenance.stage == "fuse"
-    assert rec.provenance.params["method"] == "kinlog" and rec.provenance.pipeline == "default"
+    assert rec.provenance.params["method"] == "pairwise-variance" and rec.provenance.pipeline == "default"
     assert rec.summary_record()["fuse"]["coverage"] == pytest.approx(summary["coverage"])
     assert rrd.stat().st_size > 1000
 

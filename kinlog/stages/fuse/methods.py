@@ -16,7 +16,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from kinlog.stages.fuse.params import ConfidenceParams, FuseParams, KalmanParams, KinlogParams
+from kinlog.stages.fuse.params import ConfidenceParams, FuseParams, KalmanParams, PairwiseVarianceParams
 
 
 @lru_cache(maxsize=64)
@@ -248,7 +248,7 @@ def pair_variances(win: np.ndarray, min_n: int) -> tuple[np.ndarray, np.ndarray]
     return np.where(ok, v, 0.0), ok.astype(np.float64)
 
 
-def solve_pairs(v: np.ndarray, c: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndarray:
+def solve_pairs(v: np.ndarray, c: np.ndarray, n_sensors: int, p: PairwiseVarianceParams) -> np.ndarray:
     """Least squares for sensor variances from pair-difference variances.
 
     ``s_a + s_b = v_ab`` for every pair with ``c_ab = 1``, plus the ridge
@@ -285,7 +285,7 @@ def solve_pairs(v: np.ndarray, c: np.ndarray, n_sensors: int, p: KinlogParams) -
     return sol
 
 
-def window_variances(win: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndarray:
+def window_variances(win: np.ndarray, n_sensors: int, p: PairwiseVarianceParams) -> np.ndarray:
     """Sensor variances (..., s, j) from window sums (..., 5, n_pairs, j) of :func:`pair_moments`:
     :func:`pair_variances`, :func:`solve_pairs`, then :func:`shrink_to_mean` when
     ``p.shrink_samples > 0``."""
@@ -315,8 +315,8 @@ def shrink_to_mean(var: np.ndarray, counts: np.ndarray, n_sensors: int, n0: floa
     return (n * var + n0 * mean) / (n + n0)
 
 
-def kinlog_variances(
-    x: np.ndarray, valid: np.ndarray, p: KinlogParams, floor: float, *, centered: bool | None = None,
+def pairwise_variances(
+    x: np.ndarray, valid: np.ndarray, p: PairwiseVarianceParams, floor: float, *, centered: bool | None = None,
 ) -> tuple[np.ndarray, int]:
     """Windowed pairwise-difference variances per sensor and joint (before the state inflation).
 
@@ -334,13 +334,13 @@ def kinlog_variances(
     return _floor(var, valid, floor)
 
 
-def block_windows(p: KinlogParams) -> tuple[int, int]:
+def block_windows(p: PairwiseVarianceParams) -> tuple[int, int]:
     """(D, blocks per window) of :func:`block_variances`: the window rounded to whole blocks."""
     d = p.update_every
     return d, max(p.window_frames // d, 1)
 
 
-def block_variances(mom: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndarray:
+def block_variances(mom: np.ndarray, n_sensors: int, p: PairwiseVarianceParams) -> np.ndarray:
     """Causal variances, re-estimated every frame while the window fills and every D =
     ``p.update_every`` frames after it.
 
@@ -371,9 +371,9 @@ def block_variances(mom: np.ndarray, n_sensors: int, p: KinlogParams) -> np.ndar
     return out
 
 
-def kinlog_raw_weights(var: np.ndarray, state: np.ndarray, p: FuseParams) -> tuple[np.ndarray, np.ndarray]:
+def pairwise_raw_weights(var: np.ndarray, state: np.ndarray, p: FuseParams) -> tuple[np.ndarray, np.ndarray]:
     """Effective variance (inflated by the tracking state) and raw weight 1/variance."""
-    if p.kinlog.state_weights:
+    if p.pairwise_variance.state_weights:
         conf = confidence_weights(state, p.confidence)
         with np.errstate(divide="ignore"):
             eff = np.where(conf > 0, var / np.where(conf > 0, conf, 1.0), np.inf)

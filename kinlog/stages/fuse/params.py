@@ -14,13 +14,13 @@ from kinlog.params.fuse import (
     CvSmootherParams,
     FuseParams,
     KalmanParams,
-    KinlogParams,
+    PairwiseVarianceParams,
     method_names,
 )
 from kinlog.params.loader import from_table
 
 __all__ = ["METHOD_NAMES", "R_SOURCES", "SMOOTHERS", "ConfidenceParams", "ConsensusParams", "CvSmootherParams",
-           "FuseParams", "KalmanParams", "KinlogParams", "method_names", "params_from_dict"]
+           "FuseParams", "KalmanParams", "PairwiseVarianceParams", "method_names", "params_from_dict"]
 
 
 def params_from_dict(d: dict[str, Any], cls: type = FuseParams, where: str = "fuse") -> Any:

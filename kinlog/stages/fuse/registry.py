@@ -83,7 +83,7 @@ class FusionMethod(Protocol):
                  ) -> tuple[np.ndarray, np.ndarray, int]:
         """(variances (f, s, j), raw weights (f, s, j) >= 0, number of floored variances) from
         the stacked inputs with ``valid`` (after the cross-view check). ``centered`` overrides
-        ``p.kinlog.centered`` where the method has a window (None: the parameter's)."""
+        ``p.pairwise_variance.centered`` where the method has a window (None: the parameter's)."""
         ...
 
     def finish(self, st: Stacked, valid: np.ndarray, fused: np.ndarray, w: np.ndarray, n: np.ndarray,

@@ -3,7 +3,7 @@
 :class:`StreamingFuser` looks the method up in :mod:`kinlog.stages.fuse.registry` and drives
 its per-frame form; a method without one (``FusionMethod.streaming`` false) is refused with a
 ParameterError. The per-frame estimators are causal: the weights of frame k use frames <= k
-only (for ``kinlog`` the variance window ends at the pushed frame, ``KinlogParams.centered =
+only (for ``kinlog`` the variance window ends at the pushed frame, ``PairwiseVarianceParams.centered =
 False``, the default). kinlog's default smoother (``smoother = "cv"``) is a fixed-lag smoother:
 the output for frame k needs the fused frames up to k + H, so ``push`` returns the fused frame
 of H frames earlier (``None`` while the first H frames are in), and ``flush`` returns the last

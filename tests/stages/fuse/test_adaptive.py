@@ -15,7 +15,7 @@ from kinlog.stages.fuse import FuseParams, StreamingFuser, fuse
 from kinlog.stages.fuse import methods as m
 from kinlog.stages.fuse import smoother as sm
 from kinlog.stages.fuse.core import cv_setup, stack
-from kinlog.stages.fuse.params import CvSmootherParams, KinlogParams
+from kinlog.stages.fuse.params import CvSmootherParams, PairwiseVarianceParams
 from kinlog.testing.aligned import default_mix, synth_session
 
 # -- shrinkage toward equal weights ---------------------------------------------------------------
@@ -44,7 +44,7 @@ def test_shrinkage_pulls_early_estimates_toward_equal_and_fades(seed: int) -> No
     x += stds[None, :, None, None] * rng.standard_normal(x.shape)
     valid = np.ones(x.shape[:3], bool)
     sums = m.running_sums(m.pair_moments(x, valid))
-    p0, p30 = KinlogParams(shrink_samples=0.0), KinlogParams(shrink_samples=30.0)
+    p0, p30 = PairwiseVarianceParams(shrink_samples=0.0), PairwiseVarianceParams(shrink_samples=30.0)
     r, s = m.window_variances(sums[20], 3, p0)[:, 0], m.window_variances(sums[20], 3, p30)[:, 0]
     np.testing.assert_allclose(s, 0.4 * r + 0.6 * r.mean(), rtol=1e-9)  # equal counts: plain mean
     assert np.ptp(s) < np.ptp(r) and (s > 0).all()
@@ -56,8 +56,8 @@ def test_shrinkage_pulls_early_estimates_toward_equal_and_fades(seed: int) -> No
 
 def test_shrink_parameter_is_validated() -> None:
     with pytest.raises(ParameterError, match="shrink_samples"):
-        KinlogParams(shrink_samples=-1.0)
-    assert KinlogParams(shrink_samples=0.0).shrink_samples == 0.0
+        PairwiseVarianceParams(shrink_samples=-1.0)
+    assert PairwiseVarianceParams(shrink_samples=0.0).shrink_samples == 0.0
 
 
 # -- per-joint measurement variance of the smoother ------------------------------------------------
@@ -164,8 +164,8 @@ def test_pelvis_width_is_held_constant() -> None:
         pos = fuse(ss.aligned, p).fused.positions
         return float(np.nanstd(np.linalg.norm(pos[60:, hl] - pos[60:, hr], axis=-1)))
 
-    kp = KinlogParams()
-    assert width_sd(FuseParams()) < 0.3 * width_sd(replace(FuseParams(), kinlog=replace(
+    kp = PairwiseVarianceParams()
+    assert width_sd(FuseParams()) < 0.3 * width_sd(replace(FuseParams(), pairwise_variance=replace(
         kp, cv=replace(kp.cv, pelvis=False))))
 
 
@@ -181,8 +181,8 @@ def test_streaming_equals_batch_with_adaptive_r(kw: dict, kin: dict) -> None:
     for i, sk in enumerate(ss.aligned.values()):  # gaps, and joint 5 unseen by all for a while
         sk.valid[30 + 4 * i:40 + 4 * i, 5] = False
         sk.positions[~sk.valid] = np.nan
-    kp = KinlogParams(window_frames=60, **kin)
-    p = replace(FuseParams(), kinlog=replace(kp, cv=replace(kp.cv, **kw)))
+    kp = PairwiseVarianceParams(window_frames=60, **kin)
+    p = replace(FuseParams(), pairwise_variance=replace(kp, cv=replace(kp.cv, **kw)))
     batch = fuse(ss.aligned, p)
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2], joint_set=st.joint_set)
@@ -204,5 +204,5 @@ def test_new_parameters_map_from_pipeline_tables() -> None:
 
     p = params_from_dict({"kinlog": {"shrink_samples": 10, "cv": {"r_source": "class", "pelvis": False,
                                                                     "r_every_frames": 5}}})
-    assert p.kinlog.shrink_samples == 10.0 and p.kinlog.cv.r_source == "class"
-    assert p.kinlog.cv.pelvis is False and p.kinlog.cv.r_every_frames == 5
+    assert p.pairwise_variance.shrink_samples == 10.0 and p.pairwise_variance.cv.r_source == "class"
+    assert p.pairwise_variance.cv.pelvis is False and p.pairwise_variance.cv.r_every_frames == 5

@@ -21,7 +21,7 @@ from kinlog.stages.fuse import (
 from kinlog.stages.fuse import methods as m
 from kinlog.stages.fuse.consensus import cross_view_check, masked_median
 from kinlog.stages.fuse.core import stack
-from kinlog.stages.fuse.params import ConsensusParams, KinlogParams
+from kinlog.stages.fuse.params import ConsensusParams, PairwiseVarianceParams
 from kinlog.testing.aligned import SynthSensor, default_mix, rmse, synth_session
 from kinlog.types import Skeletons, TrackingState
 
@@ -48,11 +48,14 @@ def _static(stds: list[float], n: int, seed: int, centre=(0.0, 0.0, 0.0), biases
 # -- parameters ----------------------------------------------------------------------------
 
 def test_params_from_dict_nested_and_unknown_keys() -> None:
-    p = params_from_dict({"method": "average", "consensus": {"max_dev_m": 0.2}, "kinlog": {"window_frames": 30}})
-    assert p.method == "average" and p.consensus.max_dev_m == 0.2 and p.kinlog.window_frames == 30
+    p = params_from_dict({"method": "average", "consensus": {"max_dev_m": 0.2},
+                          "pairwise_variance": {"window_frames": 30}})
+    assert p.method == "average" and p.consensus.max_dev_m == 0.2 and p.pairwise_variance.window_frames == 30
     with pytest.raises(ParameterError, match="fuse.bogus"):
         params_from_dict({"bogus": 1})
-    with pytest.raises(ParameterError, match="fuse.kinlog.windw"):
+    with pytest.raises(ParameterError, match="fuse.pairwise_variance.windw"):
+        params_from_dict({"pairwise_variance": {"windw": 3}})
+    with pytest.raises(ParameterError, match="fuse.kinlog.windw"):  # the old name: named as written
         params_from_dict({"kinlog": {"windw": 3}})
     with pytest.raises(ParameterError, match="method"):
         params_from_dict({"method": "median"})
@@ -71,8 +74,8 @@ def test_kinlog_pairwise_recovers_variances_with_bias_far_from_origin(seed: int)
     aligned, _ = _static(stds, 3000, seed, centre=(0.3, 0.2, 2.5), biases=biases)
     st = stack(aligned)
     # the whole series around frame 1500; the estimator itself, without the shrinkage
-    p = KinlogParams(window_frames=3000, centered=True, shrink_samples=0.0)
-    var, _ = m.kinlog_variances(st.x, st.valid, p, 1e-9)
+    p = PairwiseVarianceParams(window_frames=3000, centered=True, shrink_samples=0.0)
+    var, _ = m.pairwise_variances(st.x, st.valid, p, 1e-9)
     est = var[1500, :, 0]
     true = 3 * np.square(stds)
     np.testing.assert_allclose(est, true, rtol=0.12)
@@ -81,13 +84,13 @@ def test_kinlog_pairwise_recovers_variances_with_bias_far_from_origin(seed: int)
 def test_kinlog_three_sensors_exact_solution() -> None:
     """With three sensors the pair equations are square: s1 = (v12 + v13 - v23) / 2, etc."""
     v = np.array([5.0, 4.0, 3.0])[None, :, None] * 1e-4  # v12, v13, v23
-    sol = m.solve_pairs(v, np.ones_like(v), 3, KinlogParams(prior_weight=1e-12))[0, :, 0]
+    sol = m.solve_pairs(v, np.ones_like(v), 3, PairwiseVarianceParams(prior_weight=1e-12))[0, :, 0]
     np.testing.assert_allclose(sol, np.array([3.0, 2.0, 1.0]) * 1e-4, rtol=1e-6)
 
 
 def test_kinlog_two_sensors_split_evenly() -> None:
     v = np.array([4e-4])[None, :, None]
-    sol = m.solve_pairs(v, np.ones_like(v), 2, KinlogParams())[0, :, 0]
+    sol = m.solve_pairs(v, np.ones_like(v), 2, PairwiseVarianceParams())[0, :, 0]
     np.testing.assert_allclose(sol, [2e-4, 2e-4], rtol=1e-3)
 
 
@@ -103,7 +106,7 @@ def test_kinlog_window_follows_a_noise_change() -> None:
         "kinect3": _series(truth + 0.01 * rng.standard_normal(truth.shape), "kinect3"),
     }
     st = stack(aligned)
-    var, _ = m.kinlog_variances(st.x, st.valid, KinlogParams(window_frames=90, shrink_samples=0.0), 1e-9)
+    var, _ = m.pairwise_variances(st.x, st.valid, PairwiseVarianceParams(window_frames=90, shrink_samples=0.0), 1e-9)
     early, late = var[100:500, 0, 0].mean(), var[700:1100, 0, 0].mean()
     assert early == pytest.approx(3e-4, rel=0.2)
     assert late == pytest.approx(3 * 0.04**2, rel=0.2)
@@ -130,7 +133,7 @@ def test_awf_paper_breaks_at_kinect_depth_with_a_small_bias() -> None:
     paper = var[-1, :, 0]
     assert np.max(np.abs(paper - true) / true) > 10  # off by more than 10x ...
     assert nf > 0  # ... and negative for the sensor biased towards the camera (floored)
-    kin, _ = m.kinlog_variances(st.x, st.valid, KinlogParams(window_frames=5000), 1e-9)
+    kin, _ = m.pairwise_variances(st.x, st.valid, PairwiseVarianceParams(window_frames=5000), 1e-9)
     np.testing.assert_allclose(kin[2500, :, 0], true, rtol=0.15)  # pairwise differences do not care
 
 
@@ -260,7 +263,7 @@ def test_streaming_matches_batch(method: str) -> None:
     ss = synth_session(default_mix(5), n_frames=150, seed=3)
     # frame-by-frame (no lag): kinlog without the fixed-lag smoother (tested in tests/stages/fuse/)
     p = FuseParams(method=method, sensor="kinect2",
-                   kinlog=KinlogParams(window_frames=20, centered=False, smoother="savgol"))
+                   pairwise_variance=PairwiseVarianceParams(window_frames=20, centered=False, smoother="savgol"))
     batch = fuse(ss.aligned, p)
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2])
@@ -276,12 +279,12 @@ def test_streaming_matches_batch(method: str) -> None:
 def test_default_streaming_equals_batch_with_its_lag() -> None:
     ss = synth_session(default_mix(3), n_frames=80, seed=9)
     p = FuseParams()
-    assert not p.kinlog.centered  # causal variance window: the streaming form can equal the batch
+    assert not p.pairwise_variance.centered  # causal variance window: the streaming form can equal the batch
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2])
     frames = [fr for k in range(st.x.shape[0]) if (fr := sf.push(st.x[k], st.valid[k], st.state[k])) is not None]
     frames += sf.flush()
-    assert [f.index for f in frames] == list(range(st.x.shape[0])) and sf.lag == p.kinlog.cv.half_window
+    assert [f.index for f in frames] == list(range(st.x.shape[0])) and sf.lag == p.pairwise_variance.cv.half_window
     out = np.stack([f.positions for f in frames])
     np.testing.assert_allclose(out, fuse(ss.aligned, p).fused.positions, atol=1e-9, rtol=0, equal_nan=True)
 
@@ -307,10 +310,10 @@ def test_default_beats_average_and_paper_on_synthetic_sessions(seed: int) -> Non
     res = {meth: fuse(ss.aligned, FuseParams(method=meth, sensor="kinect3")) for meth in METHODS}
     err = {k: rmse(r.fused, ss.truth) for k, r in res.items()}
     singles = [rmse(fuse(ss.aligned, FuseParams(method="single", sensor=s)).fused, ss.truth) for s in ss.aligned]
-    assert err["kinlog"] <= 0.8 * err["average"]
-    assert err["kinlog"] < err["awf-paper"]
-    assert err["kinlog"] < min(singles)
-    assert res["kinlog"].fused.valid.mean() >= res["average"].fused.valid.mean()
+    assert err["pairwise-variance"] <= 0.8 * err["average"]
+    assert err["pairwise-variance"] < err["awf-paper"]
+    assert err["pairwise-variance"] < min(singles)
+    assert res["pairwise-variance"].fused.valid.mean() >= res["average"].fused.valid.mean()
 
 
 # -- smoothing of the fused series --------------------------------------------------------------
@@ -337,13 +340,14 @@ def test_masked_savgol_reduces_white_noise(rng: np.random.Generator) -> None:
 
 def test_streaming_smoothing_matches_batch_causal() -> None:
     ss = synth_session(default_mix(3), n_frames=90, seed=4)
-    p = FuseParams(kinlog=KinlogParams(centered=False, smooth_causal=True, smooth_frames=7, smoother="savgol"))
+    p = FuseParams(pairwise_variance=PairwiseVarianceParams(centered=False, smooth_causal=True, smooth_frames=7,
+                                                            smoother="savgol"))
     batch = fuse(ss.aligned, p)
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2])
     out = np.stack([sf.push(st.x[k], st.valid[k], st.state[k]).positions for k in range(st.x.shape[0])])
     np.testing.assert_allclose(out, batch.fused.positions, atol=1e-12, rtol=0, equal_nan=True)
-    plain = fuse(ss.aligned, replace(p, kinlog=replace(p.kinlog, smooth_causal=False)))
+    plain = fuse(ss.aligned, replace(p, pairwise_variance=replace(p.pairwise_variance, smooth_causal=False)))
     assert np.nanmax(np.abs(plain.fused.positions - batch.fused.positions)) > 1e-4  # the fit did act
 
 

@@ -28,7 +28,7 @@ from kinlog.stages.fuse.streaming import WeightedStream
 from kinlog.types import Skeletons
 from tests.conftest import command_app
 
-BUILTIN = ("single", "average", "awf-paper", "confidence", "kalman", "kinlog")
+BUILTIN = ("single", "average", "awf-paper", "confidence", "kalman", "pairwise-variance")
 NAME = "median-test"
 
 
@@ -128,7 +128,7 @@ def test_method_without_a_streaming_form_is_refused_clearly():
         np.testing.assert_allclose(res.fused.positions[..., 0], _expected_x(MEDIAN_X), atol=1e-12)
         with pytest.raises(ParameterError, match="'batch-only-test' has no streaming form") as err:
             StreamingFuser(FuseParams(method="batch-only-test"), SENSORS, 25)
-        assert "kinlog" in str(err.value)  # names the methods that have one
+        assert "pairwise-variance" in str(err.value)  # names the methods that have one
     finally:
         registry.unregister("batch-only-test")
 
@@ -206,3 +206,10 @@ def test_builtin_names_are_the_light_list() -> None:
     from kinlog.stages.fuse.builtin import BUILTIN
 
     assert tuple(name for name, _ in BUILTIN) == METHOD_NAMES
+
+
+def test_cli_method_accepts_the_old_default_name() -> None:
+    from kinlog.cli.fuse import method_name
+
+    assert method_name("kinlog") == "pairwise-variance"
+    assert method_name("average") == "average"

@@ -14,7 +14,7 @@ from kinlog.joints import AZURE_KINECT, KINECT_V2
 from kinlog.stages.fuse import FuseParams, StreamingFuser, fuse, params_from_dict
 from kinlog.stages.fuse import smoother as sm
 from kinlog.stages.fuse.core import stack
-from kinlog.stages.fuse.params import CvSmootherParams, KinlogParams
+from kinlog.stages.fuse.params import CvSmootherParams, PairwiseVarianceParams
 from kinlog.testing.aligned import default_mix, synth_session
 
 F = np.array([[1.0, 1.0], [0.0, 1.0]])
@@ -184,7 +184,7 @@ def test_streaming_equals_batch_with_lag(seed: int, kw: dict) -> None:
     for i, sk in enumerate(ss.aligned.values()):  # gaps, one where no sensor sees joint 3
         sk.valid[40 + 5 * i:48 + 5 * i, 3] = False
         sk.positions[~sk.valid] = np.nan
-    p = FuseParams(kinlog=KinlogParams(cv=replace(CvSmootherParams(), **kw)))
+    p = FuseParams(pairwise_variance=PairwiseVarianceParams(cv=replace(CvSmootherParams(), **kw)))
     batch = fuse(ss.aligned, p)
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2], joint_set=st.joint_set)
@@ -201,15 +201,15 @@ def test_streaming_equals_batch_with_lag(seed: int, kw: dict) -> None:
     np.testing.assert_array_equal(np.stack([f.valid for f in got]), batch.fused.valid)
     np.testing.assert_allclose(pos, batch.fused.positions, atol=1e-9, rtol=0, equal_nan=True)
     np.testing.assert_allclose(np.stack([f.weights for f in got]), batch.weights.weights, atol=1e-12)
-    assert not np.allclose(pos[batch.fused.valid], fuse(ss.aligned, replace(p, kinlog=replace(
-        p.kinlog, smoother="none"))).fused.positions[batch.fused.valid], atol=1e-4)  # the smoother acted
+    assert not np.allclose(pos[batch.fused.valid], fuse(ss.aligned, replace(p, pairwise_variance=replace(
+        p.pairwise_variance, smoother="none"))).fused.positions[batch.fused.valid], atol=1e-4)  # the smoother acted
 
 
 def test_smoother_parameters_are_validated_and_read_from_toml_tables() -> None:
-    p = params_from_dict({"kinlog": {"smoother": "cv", "cv": {"half_window": 6, "q_foot": 8}}})
-    assert p.kinlog.cv.half_window == 6 and p.kinlog.cv.q_foot == 8.0
-    with pytest.raises(ParameterError, match="kinlog.smoother"):
-        KinlogParams(smoother="kalman")
+    p = params_from_dict({"pairwise_variance": {"smoother": "cv", "cv": {"half_window": 6, "q_foot": 8}}})
+    assert p.pairwise_variance.cv.half_window == 6 and p.pairwise_variance.cv.q_foot == 8.0
+    with pytest.raises(ParameterError, match="pairwise_variance.smoother"):
+        PairwiseVarianceParams(smoother="kalman")
     with pytest.raises(ParameterError, match="half_window"):
         CvSmootherParams(half_window=31)
     with pytest.raises(ParameterError, match="q_hand"):
@@ -223,7 +223,7 @@ def test_streaming_equals_batch_with_block_updates(window: int, every: int) -> N
     """Variances re-estimated every ``update_every`` frames after the window has filled (the
     window rounded to whole blocks): the same schedule in both forms."""
     ss = synth_session(default_mix(4), n_frames=130, seed=11)
-    p = FuseParams(kinlog=KinlogParams(window_frames=window, update_every=every))
+    p = FuseParams(pairwise_variance=PairwiseVarianceParams(window_frames=window, update_every=every))
     batch = fuse(ss.aligned, p)
     st = stack(ss.aligned)
     sf = StreamingFuser(p, st.sensors, st.x.shape[2])

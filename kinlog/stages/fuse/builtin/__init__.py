@@ -20,5 +20,5 @@ BUILTIN: tuple[tuple[str, FusionMethod], ...] = (
     ("awf-paper", AwfPaper()),
     ("confidence", Confidence()),
     ("kalman", Kalman()),
-    ("kinlog", Pairwise()),
+    ("pairwise-variance", Pairwise()),
 )

@@ -27,15 +27,15 @@ class Pairwise:
     def estimate(self, st: Stacked, valid: np.ndarray, p: FuseParams, centered: bool | None
                  ) -> tuple[np.ndarray, np.ndarray, int]:
         """Effective variances (inflated by the tracking state when ``state_weights``), 1 / them."""
-        var, nf = m.kinlog_variances(st.x, valid, p.kinlog, p.var_floor_m2, centered=centered)
-        eff, w = m.kinlog_raw_weights(var, st.state, p)
+        var, nf = m.pairwise_variances(st.x, valid, p.pairwise_variance, p.var_floor_m2, centered=centered)
+        eff, w = m.pairwise_raw_weights(var, st.state, p)
         return eff, w, nf
 
     def finish(self, st: Stacked, valid: np.ndarray, fused: np.ndarray, w: np.ndarray, n: np.ndarray,
                var: np.ndarray, p: FuseParams, centered: bool | None) -> tuple[np.ndarray, np.ndarray]:
-        """The smoother of ``p.kinlog.smoother`` over the fused series (the Savitzky-Golay fit
+        """The smoother of ``p.pairwise_variance.smoother`` over the fused series (the Savitzky-Golay fit
         only when centred or ``smooth_causal``)."""
-        k = p.kinlog
+        k = p.pairwise_variance
         c = k.centered if centered is None else centered
         if k.smoother == "savgol" and k.smooth_frames > 1 and (c or k.smooth_causal):
             fused = m.smooth_fused(fused, n > 0, k.smooth_frames, k.smooth_order, c)

@@ -50,21 +50,21 @@ class PairwiseStream:
         s, j = len(self.sensors), self.n_joints
         self._a, self._b = m.pairs(s)
         # cumulative pair moments and the ring of past cumulative values
-        w = params.kinlog.window_frames
-        if params.kinlog.update_every > 1:
-            w = m.block_windows(params.kinlog)[1]  # the ring holds block sums
+        w = params.pairwise_variance.window_frames
+        if params.pairwise_variance.update_every > 1:
+            w = m.block_windows(params.pairwise_variance)[1]  # the ring holds block sums
         self._csum = np.zeros((5, self._a.size, j))
         self._bcsum = self._csum
         self._bacc = self._csum
         self._var_block = np.full((s, j), np.nan)
         self._ring: deque[np.ndarray] = deque(maxlen=w + 1)
         self._ring.append(self._csum)
-        sw = max(params.kinlog.smooth_frames, 1)
+        sw = max(params.pairwise_variance.smooth_frames, 1)
         self._smooth_pos: deque[np.ndarray] = deque(maxlen=sw)
         self._smooth_valid: deque[np.ndarray] = deque(maxlen=sw)
         self._cv: CvSetup | None = None  # the fixed-lag smoother's setup (smoother = "cv")
         self._init_frame(s, j, consensus)
-        if params.kinlog.smoother == "cv":
+        if params.pairwise_variance.smoother == "cv":
             js = joint_set or next((v for v in JOINT_SETS.values() if len(v.joints) == j), None)
             self._init_cv(js, j)
 
@@ -89,7 +89,7 @@ class PairwiseStream:
 
     def _init_cv(self, js: JointSet | None, j: int) -> None:
         """The fixed-lag smoother's window buffers, kernels and bone-length sums."""
-        cv = self.params.kinlog.cv
+        cv = self.params.pairwise_variance.cv
         self._cv = self._cs = cs = cv_setup(js, cv, j)
         self.lag = cs.half
         n = 2 * self.lag + 1
@@ -131,8 +131,8 @@ class PairwiseStream:
         self._variance_step(self._mom, valid.shape[0])
         var = self._var
         self.n_floored += int(np.count_nonzero(self._low & v))
-        if p.kinlog.state_weights:
-            eff, w_raw = m.kinlog_raw_weights(var, state, p)
+        if p.pairwise_variance.state_weights:
+            eff, w_raw = m.pairwise_raw_weights(var, state, p)
             w_pos = False
         else:
             eff, w_raw, w_pos = var, self._w_raw, self._w_pos
@@ -206,7 +206,7 @@ class PairwiseStream:
     def _savgol(self, fused: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """The causal Savitzky-Golay fit of the last frames (``smoother = "savgol"`` with
         ``smooth_causal``), else ``fused`` as it is."""
-        k = self.params.kinlog
+        k = self.params.pairwise_variance
         if not (k.smoother == "savgol" and k.smooth_frames > 1 and k.smooth_causal):
             return fused
         self._smooth_pos.append(fused)
@@ -220,7 +220,7 @@ class PairwiseStream:
         """``sm.fused_variance`` on one frame: sum_i W_i^2 sigma_i^2 / 3 (j,), the class's r
         where unknown or not positive."""
         cv = self._cs
-        if self._var_finite and not self.params.kinlog.state_weights:
+        if self._var_finite and not self.params.pairwise_variance.state_weights:
             # the batch form's expression (same operations, same order: the same bits, which
             # the per-joint r of the smoother accumulates)
             fv = np.sum(np.where(w > 0, w * w * var, 0.0), axis=0) / 3.0
@@ -235,13 +235,13 @@ class PairwiseStream:
         """Add one frame's pair moments and re-estimate the variances on the batch form's
         schedule (every frame while the window fills, then once per block of ``update_every``)."""
         p = self.params
-        d = p.kinlog.update_every
+        d = p.pairwise_variance.update_every
         if d > 1:
-            _, wb = m.block_windows(p.kinlog)
+            _, wb = m.block_windows(p.pairwise_variance)
             t = self.n_frames - 1
             if t < wb * d:
                 self._csum = self._csum + mom
-                self._var_block = m.window_variances(self._csum, s, p.kinlog)
+                self._var_block = m.window_variances(self._csum, s, p.pairwise_variance)
                 self._var_ok = False
             k = t % d
             self._bacc = mom.copy() if k == 0 else self._bacc + mom
@@ -249,25 +249,25 @@ class PairwiseStream:
                 self._bcsum = self._bcsum + self._bacc
                 self._ring.append(self._bcsum)
                 if t >= wb * d:
-                    self._var_block = m.window_variances(self._bcsum - self._ring[0], s, p.kinlog)
+                    self._var_block = m.window_variances(self._bcsum - self._ring[0], s, p.pairwise_variance)
                     self._var_ok = False
         else:
             self._csum = self._csum + mom
             self._ring.append(self._csum)
-            self._var_block = m.window_variances(self._csum - self._ring[0], s, p.kinlog)
+            self._var_block = m.window_variances(self._csum - self._ring[0], s, p.pairwise_variance)
             self._var_ok = False
         if not self._var_ok:
             self._cache_weights()
 
     def _cache_weights(self) -> None:
         """What depends on the variance estimate only, once per estimate (``m._floor``,
-        ``m.kinlog_raw_weights``)."""
+        ``m.pairwise_raw_weights``)."""
         p = self.params
         var = self._var_block
         self._low = np.isfinite(var) & (var < p.var_floor_m2)
         self._var = np.where(self._low, p.var_floor_m2, var)
         self._var.setflags(write=False)  # shared by the frames until the next estimate
-        if not p.kinlog.state_weights:
+        if not p.pairwise_variance.state_weights:
             with np.errstate(divide="ignore"):
                 self._w_raw = np.where(np.isfinite(self._var), 1.0 / self._var, 0.0)
             self._w_pos = bool((self._w_raw > 0).all())
