@@ -46,7 +46,7 @@ def bench_speed(repeats: int) -> None:
         flag = "  <= 50 ms ok" if t_cpu <= 0.05 else "  > 50 ms"
         print(f"  batch {meth:10s} wall {t_all * 1e3:6.1f} ms, CPU {t_cpu * 1e3:6.1f} ms "
               f"(stacked input CPU {t_core * 1e3:5.1f} ms){flag}")
-    for meth in ("kinlog", "awf-paper", "average", "kalman"):
+    for meth in ("pairwise-variance", "awf-paper", "average", "kalman"):
         p = FuseParams(method=meth, sensor="kinect3")
         sf = StreamingFuser(p, st.sensors, 25)
         ts = np.empty(st.x.shape[0])
