@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 
 from kinlog.joints import JointSet
+from kinlog.stages.clean.arrays import finite3
 from kinlog.stages.clean.checks import Series, run_checks
 from kinlog.stages.clean.crossview import cross_view_pass
-from kinlog.stages.clean.extras import finite3
 from kinlog.stages.clean.kmeans import KMeansResult, kmeans_batched, simplified_silhouette
 from kinlog.stages.clean.params import CleanParams, CrossViewParams, params_from_dict
 from kinlog.stages.clean.region import lateral_axis

@@ -23,20 +23,13 @@ import numpy as np
 
 from kinlog.errors import ParameterError
 from kinlog.joints import JointSet
-from kinlog.stages.clean.extras import (
-    apply_leg_swap,
-    bone_rejects,
-    lateral_rejects,
-    leg_swap_frames,
-    temporal_reference,
-    tracking_rejects,
-    twin_rejects,
-    velocity_spikes,
-)
+from kinlog.stages.clean.body_checks import bone_rejects, lateral_rejects, tracking_rejects, twin_rejects
+from kinlog.stages.clean.legswap import apply_leg_swap, leg_swap_frames
 from kinlog.stages.clean.params import CleanParams
 from kinlog.stages.clean.phase import phase_rejects
 from kinlog.stages.clean.region import region_outside, structure_violations
 from kinlog.stages.clean.subject import Subject
+from kinlog.stages.clean.temporal import temporal_reference, velocity_spikes
 from kinlog.types import Correction, RawBodies, Reason
 
 

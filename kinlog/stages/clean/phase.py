@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinlog.joints import JointSet
-from kinlog.stages.clean.extras import finite3, nan_median_last
+from kinlog.stages.clean.arrays import finite3, nan_median_last
 from kinlog.stages.clean.params import PhaseParams
 from kinlog.types import TrackingState
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kinlog.stages.clean.extras import temporal_reference
+from kinlog.stages.clean.temporal import temporal_reference
 
 
 @pytest.mark.parametrize("window", [1, 2])
