@@ -9,6 +9,8 @@ import re
 import sys
 import tomllib
 
+import pytest
+
 import kinlog
 from tests.conftest import REPO
 
@@ -56,6 +58,7 @@ def test_licence_is_an_spdx_expression_with_its_text():
         assert (REPO / name).read_text().lstrip().startswith("Apache License")
 
 
+@pytest.mark.slow  # maps every import of the package to its distribution (~8 s)
 def test_dependencies_are_exactly_what_kinlog_imports():
     required = {_dist(r) for r in PROJECT["dependencies"]}
     extras = {_dist(r) for k, reqs in PROJECT["optional-dependencies"].items() if k != "dev" for r in reqs}

@@ -67,6 +67,7 @@ def test_default_against_truth_on_simulated_sessions(sim_sessions: list) -> None
     assert np.mean(r_paper) > 1.0  # the paper's estimator is worse than the plain average here
 
 
+@pytest.mark.slow  # simulates, cleans and aligns a session first
 def test_leave_one_out_values_on_simulated_session(sim_sessions: list) -> None:
     """With the plain average, the leave-one-out prediction for sensor s is, joint-frame by
     joint-frame, the mean of the other sensors' valid positions (computed here by hand), and
