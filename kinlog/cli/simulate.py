@@ -15,6 +15,12 @@ from rich.console import Console
 from rich.table import Table
 
 from kinlog.errors import ParameterError
+from kinlog.params import InvalidParameter
+
+# the dataclass field a simulator error names -> the option the user typed
+_OPTIONS = {"duration_s": "--seconds", "rate_hz": "--rate", "seed": "--seed", "subject.height_m": "--height",
+            "subject.speed_mps": "--speed", "subject.cadence_spm": "--cadence", "faults": "--faults",
+            "sensors": "--sensors", "rig": "--rig", "gait": "--gait", "body": "--body"}
 
 
 def simulate(
@@ -59,17 +65,10 @@ def simulate(
             rig=RigConfig.preset(rig) if rig is not None else RigConfig.paper(sensors),
             faults=FaultConfig.from_names(faults),
         )
-    except ParameterError as err:
-        # name the option the user typed rather than the dataclass field
-        msg = str(err)
-        for field, opt in (("duration_s", "--seconds"), ("rate_hz", "--rate"), ("subject.height_m", "--height"),
-                           ("subject.speed_mps", "--speed"), ("subject.cadence_spm", "--cadence"),
-                           ("faults:", "--faults:"), ("sensors:", "--sensors:"), ("rig:", "--rig:"),
-                           ("gait:", "--gait:"), ("body:", "--body:")):
-            if msg.startswith(field):
-                msg = opt + msg[len(field):]
-                break
-        raise ParameterError(msg) from err
+    except InvalidParameter as err:
+        # name the option the user typed rather than the dataclass field (from the error's key)
+        opt = _OPTIONS.get(err.key)
+        raise (InvalidParameter(opt, err.detail) if opt else err) from err
     summary = run_simulate(config, output, rrd_path=rrd, joint_set=joint_set)
     con = Console()
     con.print(f"[bold]{output}[/bold]: {len(summary['sensors'])} sensors, {seconds:g} s at {rate:g} Hz, "

@@ -16,13 +16,27 @@ camera's left (the SDK's +x), +y up, +z forward along the optical axis.
 from __future__ import annotations
 
 import math
-import numbers
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from kinlog.errors import ParameterError
+from kinlog.params import (
+    AnyOf,
+    Each,
+    Increasing,
+    Interval,
+    InvalidParameter,
+    Length,
+    OneOf,
+    Params,
+    Rule,
+    Satisfies,
+    Type,
+    param,
+    validate,
+)
+from kinlog.params.constraints import Constraint
 
 MIN_SENSOR_DISTANCE_M = 0.5  # closer than this to the treadmill centre = inside the subject
 FAULT_NAMES = (
@@ -31,22 +45,33 @@ FAULT_NAMES = (
 )
 
 
-def _require(ok: bool, name: str, msg: str) -> None:
-    if not ok:
-        raise ParameterError(f"{name}: {msg}")
+_NO_DEFAULT: Any = MISSING
 
 
-def _finite(name: str, value: float) -> None:
-    _require(isinstance(value, (int, float)) and math.isfinite(value), name, f"must be a finite number, got {value!r}")
+def _in(lo: float, hi: float) -> Interval:
+    """A finite number in [lo, hi]."""
+    return Interval(float, lo, hi, finite=True)
 
 
-def _in_range(name: str, value: float, lo: float, hi: float) -> None:
-    _finite(name, value)
-    _require(lo <= value <= hi, name, f"must be in [{lo}, {hi}], got {value}")
+_FINITE = Interval(float, None, None, finite=True)
+_NONNEG = Interval(float, 0, None, finite=True)
+_POS = Interval(float, 0, None, closed="neither", finite=True)
+_UNIT = _in(0.0, 1.0)
+_FLAG = Type((bool,))
+# (low, high) of a uniformly drawn duration or size: 0 <= low <= high
+_SPAN = (Length(2), Each((_NONNEG,)), Increasing(strict=False, what="must be (low, high) with low <= high"))
+
+
+class _DistinctNames(Constraint):
+    """Sensors whose names are all different (a sequence of objects with a ``name``)."""
+
+    def problem(self, value: Any) -> str | None:
+        names = [s.name for s in value]
+        return None if len(set(names)) == len(names) else f"sensor names repeat: {names}"
 
 
 @dataclass(frozen=True)
-class SubjectConfig:
+class SubjectConfig(Params):
     """The walking subject.
 
     Attributes:
@@ -87,37 +112,22 @@ class SubjectConfig:
             as before (every existing figure and benchmark unchanged).
     """
 
-    height_m: float = 1.75
-    speed_mps: float = 1.1
-    cadence_spm: float | None = None
-    stride_cv: float = 0.02
-    arm_swing_deg: float = 16.0
-    pelvis_rotation_deg: float = 4.0
-    pelvis_obliquity_deg: float = 4.0
-    lateral_sway_m: float = 0.02
-    wander_m: float = 0.03
-    trunk_lean_deg: float = 4.0
-    limp: float = 0.0
-    step_width_sd_m: float = 0.0
-    step_length_sd_m: float = 0.0
-    knee_range_sd_deg: float = 0.0
+    _section = "subject"
 
-    def __post_init__(self) -> None:
-        _in_range("subject.step_width_sd_m", self.step_width_sd_m, 0.0, 0.1)
-        _in_range("subject.step_length_sd_m", self.step_length_sd_m, 0.0, 0.1)
-        _in_range("subject.knee_range_sd_deg", self.knee_range_sd_deg, 0.0, 15.0)
-        _in_range("subject.height_m", self.height_m, 1.0, 2.3)
-        _in_range("subject.limp", self.limp, 0.0, 1.0)
-        _in_range("subject.speed_mps", self.speed_mps, 0.3, 2.2)
-        if self.cadence_spm is not None:
-            _in_range("subject.cadence_spm", self.cadence_spm, 40.0, 160.0)
-        _in_range("subject.stride_cv", self.stride_cv, 0.0, 0.1)
-        _in_range("subject.arm_swing_deg", self.arm_swing_deg, 0.0, 45.0)
-        _in_range("subject.pelvis_rotation_deg", self.pelvis_rotation_deg, 0.0, 15.0)
-        _in_range("subject.pelvis_obliquity_deg", self.pelvis_obliquity_deg, 0.0, 15.0)
-        _in_range("subject.lateral_sway_m", self.lateral_sway_m, 0.0, 0.1)
-        _in_range("subject.wander_m", self.wander_m, 0.0, 0.2)
-        _in_range("subject.trunk_lean_deg", self.trunk_lean_deg, -10.0, 20.0)
+    height_m: float = param(1.75, _in(1.0, 2.3))
+    speed_mps: float = param(1.1, _in(0.3, 2.2))
+    cadence_spm: float | None = param(None, AnyOf(OneOf(None), _in(40.0, 160.0)))
+    stride_cv: float = param(0.02, _in(0.0, 0.1))
+    arm_swing_deg: float = param(16.0, _in(0.0, 45.0))
+    pelvis_rotation_deg: float = param(4.0, _in(0.0, 15.0))
+    pelvis_obliquity_deg: float = param(4.0, _in(0.0, 15.0))
+    lateral_sway_m: float = param(0.02, _in(0.0, 0.1))
+    wander_m: float = param(0.03, _in(0.0, 0.2))
+    trunk_lean_deg: float = param(4.0, _in(-10.0, 20.0))
+    limp: float = param(0.0, _UNIT)
+    step_width_sd_m: float = param(0.0, _in(0.0, 0.1))
+    step_length_sd_m: float = param(0.0, _in(0.0, 0.1))
+    knee_range_sd_deg: float = param(0.0, _in(0.0, 15.0))
 
     @staticmethod
     def drawn(seed: int, **fixed: Any) -> SubjectConfig:
@@ -158,7 +168,8 @@ class SubjectConfig:
 
 @dataclass(frozen=True)
 class SensorPlacement:
-    """One sensor's true pose around the treadmill.
+    """One sensor's true pose around the treadmill (checked by the :class:`RigConfig` that
+    holds it, whose errors name ``rig.sensors[i].<field>``).
 
     Attributes:
         name: sensor name (``kinect1``..``kinectN``).
@@ -170,26 +181,16 @@ class SensorPlacement:
         yaw_error_deg, roll_deg: small aiming errors of the tripod, deg.
     """
 
-    name: str
-    azimuth_deg: float
-    distance_m: float
-    height_m: float = 1.0
-    aim_height_m: float = 0.9
-    yaw_error_deg: float = 0.0
-    roll_deg: float = 0.0
-
-    def validate(self, where: str) -> None:
-        _require(bool(self.name) and self.name.isidentifier(), f"{where}.name",
-                 f"must be a plain name, got {self.name!r}")
-        _finite(f"{where}.azimuth_deg", self.azimuth_deg)
-        _finite(f"{where}.distance_m", self.distance_m)
-        _require(self.distance_m >= MIN_SENSOR_DISTANCE_M, f"{where}.distance_m",
-                 f"{self.distance_m} m puts {self.name} inside the subject "
-                 f"(must be >= {MIN_SENSOR_DISTANCE_M} m from the treadmill centre)")
-        _in_range(f"{where}.height_m", self.height_m, 0.1, 3.0)
-        _in_range(f"{where}.aim_height_m", self.aim_height_m, 0.0, 2.5)
-        _in_range(f"{where}.yaw_error_deg", self.yaw_error_deg, -30.0, 30.0)
-        _in_range(f"{where}.roll_deg", self.roll_deg, -30.0, 30.0)
+    name: str = param(_NO_DEFAULT, Satisfies(lambda v: isinstance(v, str) and v.isidentifier(),
+                                             "must be a plain name (letters, digits, _)"))
+    azimuth_deg: float = param(_NO_DEFAULT, _FINITE)
+    distance_m: float = param(_NO_DEFAULT, _FINITE, Satisfies(
+        lambda v: v >= MIN_SENSOR_DISTANCE_M,
+        f"puts the sensor inside the subject (must be >= {MIN_SENSOR_DISTANCE_M} m from the treadmill centre)"))
+    height_m: float = param(1.0, _in(0.1, 3.0))
+    aim_height_m: float = param(0.9, _in(0.0, 2.5))
+    yaw_error_deg: float = param(0.0, _in(-30.0, 30.0))
+    roll_deg: float = param(0.0, _in(-30.0, 30.0))
 
 
 # The paper's Fig. 1: five sensors on the subject's sides and behind, 2 to 2.5 m away.
@@ -251,18 +252,18 @@ BODY_PRESETS: dict[str, dict[str, float]] = {
 def subject_preset(gait: str = "normal", body: str = "average", seed: int = 0, **given: Any) -> SubjectConfig:
     """The subject of a gait preset and a body preset (``GAIT_PRESETS``, ``BODY_PRESETS`` or
     ``"random"``: :meth:`SubjectConfig.drawn` for ``seed``); ``given`` fields that are not None
-    win over both. Raises ParameterError naming ``gait`` or ``body`` for an unknown preset."""
+    win over both. Raises InvalidParameter (a ParameterError) naming ``gait`` or ``body`` for an unknown preset."""
     if gait not in GAIT_PRESETS:
-        raise ParameterError(f"gait: unknown preset {gait!r} (known: {', '.join(GAIT_PRESETS)})")
+        raise InvalidParameter("gait", f": unknown preset {gait!r} (known: {', '.join(GAIT_PRESETS)})")
     if body not in BODY_PRESETS and body != "random":
-        raise ParameterError(f"body: unknown preset {body!r} (known: {', '.join(BODY_PRESETS)}, random)")
+        raise InvalidParameter("body", f": unknown preset {body!r} (known: {', '.join(BODY_PRESETS)}, random)")
     fields_ = {**GAIT_PRESETS[gait], **({} if body == "random" else BODY_PRESETS[body])}
     fields_.update({k: v for k, v in given.items() if v is not None})
     return SubjectConfig.drawn(seed, **fields_) if body == "random" else SubjectConfig(**fields_)
 
 
 @dataclass(frozen=True)
-class RigConfig:
+class RigConfig(Params):
     """The sensors.
 
     Attributes:
@@ -273,33 +274,37 @@ class RigConfig:
         range_m: usable depth range (Microsoft: 0.5-4.5 m).
     """
 
-    sensors: tuple[SensorPlacement, ...] = PAPER_RIG
-    reference: str | None = None
-    fov_h_deg: float = 70.6
-    fov_v_deg: float = 60.0
-    range_m: tuple[float, float] = (0.5, 4.5)
+    _section = "rig"
+    _rules = (
+        Rule(("reference", "names"), lambda r: r.reference is None or r.reference in r.names,
+             "must be None or one of the sensors' names"),
+    )
+
+    sensors: tuple[SensorPlacement, ...] = param(
+        PAPER_RIG,
+        Satisfies(lambda v: isinstance(v, tuple) and all(isinstance(s, SensorPlacement) for s in v),
+                  "must be a tuple of SensorPlacement"),
+        Satisfies(lambda v: len(v) >= 1, "need at least one sensor"),
+        _DistinctNames())
+    reference: str | None = param(None, Type((str, type(None))))
+    fov_h_deg: float = param(70.6, _in(10.0, 170.0))
+    fov_v_deg: float = param(60.0, _in(10.0, 170.0))
+    range_m: tuple[float, float] = param(
+        (0.5, 4.5), Length(2), Each((Interval(float, 0, None),)),
+        Increasing(what="must be (near, far) with 0 <= near < far"))
 
     def __post_init__(self) -> None:
-        _require(isinstance(self.sensors, tuple), "rig.sensors", "must be a tuple of SensorPlacement")
-        _require(len(self.sensors) >= 1, "rig.sensors", "need at least one sensor (got 0)")
-        names = [s.name for s in self.sensors]
-        _require(len(set(names)) == len(names), "rig.sensors", f"sensor names repeat: {names}")
-        for i, s in enumerate(self.sensors):
-            s.validate(f"rig.sensors[{i}]")
-        if self.reference is not None:
-            _require(self.reference in names, "rig.reference", f"{self.reference!r} is not one of {names}")
-        _in_range("rig.fov_h_deg", self.fov_h_deg, 10.0, 170.0)
-        _in_range("rig.fov_v_deg", self.fov_v_deg, 10.0, 170.0)
-        _require(len(self.range_m) == 2 and 0 <= self.range_m[0] < self.range_m[1], "rig.range_m",
-                 f"must be (near, far) with 0 <= near < far, got {self.range_m}")
+        super().__post_init__()
+        for i, s in enumerate(self.sensors):  # each placement's declared constraints, named by its index
+            validate(s, f"rig.sensors[{i}]")
 
     @staticmethod
     def paper(n_sensors: int = 5) -> RigConfig:
         """The paper's layout for 5 sensors; otherwise ``n`` sensors spread evenly from the
         subject's right side (90 deg) through behind to their left side (270 deg), 2.0-2.5 m
-        away (farther behind), heights 0.9-1.1 m. Raises ParameterError for ``n < 1``."""
+        away (farther behind), heights 0.9-1.1 m. Raises InvalidParameter naming ``sensors`` for ``n < 1``."""
         if not isinstance(n_sensors, int) or n_sensors < 1:
-            raise ParameterError(f"sensors: need at least one sensor (got {n_sensors})")
+            raise InvalidParameter("sensors", f" = {n_sensors!r}: need at least one sensor")
         if n_sensors == 5:
             return RigConfig()
         az = [180.0] if n_sensors == 1 else [90.0 + 180.0 * i / (n_sensors - 1) for i in range(n_sensors)]
@@ -314,9 +319,9 @@ class RigConfig:
 
     @staticmethod
     def preset(name: str) -> RigConfig:
-        """A named rig (``RIG_PRESETS``, docs/simulator.md). Raises ParameterError naming ``rig``."""
+        """A named rig (``RIG_PRESETS``, docs/simulator.md). Raises InvalidParameter naming ``rig``."""
         if name not in RIG_PRESETS:
-            raise ParameterError(f"rig: unknown preset {name!r} (known: {', '.join(RIG_PRESETS)})")
+            raise InvalidParameter("rig", f": unknown preset {name!r} (known: {', '.join(RIG_PRESETS)})")
         return RigConfig(sensors=RIG_PRESETS[name])
 
     @property
@@ -333,9 +338,36 @@ class RigConfig:
         return min(self.sensors, key=off).name
 
 
+def _fault_items(spec: str) -> list[str]:
+    return [s.strip() for s in spec.split(",") if s.strip()]
+
+
+class _FaultList(Constraint):
+    """A fault list (:meth:`FaultConfig.from_names`): comma-separated ``all``, ``none``, fault
+    names and ``-name`` s, at least one."""
+
+    def problem(self, value: Any) -> str | None:
+        if not isinstance(value, str):
+            return "must be a comma list of fault names"
+        items = _fault_items(value)
+        if not items:
+            return "empty fault list (use 'all' or 'none')"
+        for it in items:
+            if it.startswith("-") and it[1:] not in FAULT_NAMES:
+                return f"unknown fault {it[1:]!r} (known: {', '.join(FAULT_NAMES)})"
+            if not it.startswith("-") and it not in ("all", "none", *FAULT_NAMES):
+                return f"unknown fault {it!r} (known: all, none, {', '.join(FAULT_NAMES)})"
+        return None
+
+
+FAULT_LIST = _FaultList()
+
+
 @dataclass(frozen=True)
-class FaultConfig:
-    """Which faults are injected and how often. Every switch defaults to on.
+class FaultConfig(Params):
+    """Which faults are injected and how often. Every switch defaults to on; every number is
+    finite and >= 0, probabilities and per-frame rates in [0, 1], spans (low, high) with
+    0 <= low <= high.
 
     Rates are per sensor. "Episode" rates are renewal processes: an episode starts after an
     exponential wait of mean ``1/rate`` seconds of fault-free time, so the expected number of
@@ -343,97 +375,77 @@ class FaultConfig:
     See docs/simulator.md for where each default comes from.
     """
 
-    # Gaussian measurement noise: sigma = noise_sigma_m * joint scale * (d / ref)^exp * (1 + edge_gain * edge_on)
-    noise: bool = True
-    noise_sigma_m: float = 0.012
-    noise_ref_distance_m: float = 2.0
-    noise_distance_exponent: float = 1.0
-    noise_edge_gain: float = 1.0
-    noise_depth_factor: float = 1.3
-    noise_tau_s: float = 0.1
-    noise_shared_fraction: float = 0.5
-    # constant per-sensor, per-joint offset (view-dependent systematic error)
-    bias: bool = True
-    bias_sigma_m: float = 0.008
-    # self-occlusion: hidden joints become inferred and drift or snap onto the other limb
-    occlusion: bool = True
-    occlusion_margin_m: float = 0.03
-    occlusion_episode_s: float = 0.7
-    snap_probability: float = 0.35
-    drift_max_m: float = 0.16
-    drift_tau_s: float = 0.25
-    inferred_reported_tracked: float = 0.15
-    not_tracked_probability: float = 0.05
-    # left/right leg label swaps in side views
-    leg_swap: bool = True
-    leg_swap_rate_per_s: float = 0.12
-    leg_swap_duration_s: tuple[float, float] = (0.2, 1.0)
-    leg_swap_min_edge_on: float = 0.5
-    # whole-body mirroring of sensors behind the subject
-    mirror: bool = True
-    mirror_min_azimuth_deg: float = 100.0
-    # sporadic gross spikes
-    spikes: bool = True
-    spike_rate: float = 0.002
-    spike_size_m: tuple[float, float] = (0.15, 0.50)
-    spike_reported_tracked: float = 0.7
-    # lost bodies and dropped frames
-    body_lost: bool = True
-    body_lost_rate_per_s: float = 0.02
-    body_lost_duration_s: tuple[float, float] = (0.1, 1.0)
-    drops: bool = True
-    drop_rate: float = 0.003
-    # host clocks
-    clock: bool = True
-    clock_offset_max_ms: float = 80.0
-    clock_drift_ppm: float = 50.0
-    clock_jitter_ms: float = 2.0
-    # a second person walking past
-    second_person: bool = True
-    second_person_rate_per_min: float = 1.0
-    second_person_duration_s: tuple[float, float] = (2.0, 4.0)
-    # labelling: a joint-frame is a gross outlier when farther than this from the truth
-    gross_threshold_m: float = 0.10
+    _section = "faults"
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            name = f"faults.{f.name}"
-            if isinstance(v, bool):
-                continue
-            if isinstance(v, tuple):
-                _require(len(v) == 2, name, f"must be (low, high), got {v}")
-                for x in v:
-                    _finite(name, x)
-                _require(0 <= v[0] <= v[1], name, f"must be (low, high) with 0 <= low <= high, got {v}")
-                continue
-            _finite(name, v)
-            _require(v >= 0, name, f"must be >= 0, got {v}")
-        for p in ("snap_probability", "inferred_reported_tracked", "not_tracked_probability", "spike_rate",
-                  "drop_rate", "spike_reported_tracked", "leg_swap_min_edge_on", "noise_shared_fraction"):
-            _in_range(f"faults.{p}", getattr(self, p), 0.0, 1.0)
-        _require(self.noise_ref_distance_m > 0, "faults.noise_ref_distance_m", "must be > 0")
-        _require(self.gross_threshold_m > 0, "faults.gross_threshold_m", "must be > 0")
-        _require(self.drift_tau_s > 0, "faults.drift_tau_s", "must be > 0")
+    # Gaussian measurement noise: sigma = noise_sigma_m * joint scale * (d / ref)^exp * (1 + edge_gain * edge_on)
+    noise: bool = param(True, _FLAG)
+    noise_sigma_m: float = param(0.012, _NONNEG)
+    noise_ref_distance_m: float = param(2.0, _POS)
+    noise_distance_exponent: float = param(1.0, _NONNEG)
+    noise_edge_gain: float = param(1.0, _NONNEG)
+    noise_depth_factor: float = param(1.3, _NONNEG)
+    noise_tau_s: float = param(0.1, _NONNEG)
+    noise_shared_fraction: float = param(0.5, _UNIT)
+    # constant per-sensor, per-joint offset (view-dependent systematic error)
+    bias: bool = param(True, _FLAG)
+    bias_sigma_m: float = param(0.008, _NONNEG)
+    # self-occlusion: hidden joints become inferred and drift or snap onto the other limb
+    occlusion: bool = param(True, _FLAG)
+    occlusion_margin_m: float = param(0.03, _NONNEG)
+    occlusion_episode_s: float = param(0.7, _NONNEG)
+    snap_probability: float = param(0.35, _UNIT)
+    drift_max_m: float = param(0.16, _NONNEG)
+    drift_tau_s: float = param(0.25, _POS)
+    inferred_reported_tracked: float = param(0.15, _UNIT)
+    not_tracked_probability: float = param(0.05, _UNIT)
+    # left/right leg label swaps in side views
+    leg_swap: bool = param(True, _FLAG)
+    leg_swap_rate_per_s: float = param(0.12, _NONNEG)
+    leg_swap_duration_s: tuple[float, float] = param((0.2, 1.0), *_SPAN)
+    leg_swap_min_edge_on: float = param(0.5, _UNIT)
+    # whole-body mirroring of sensors behind the subject
+    mirror: bool = param(True, _FLAG)
+    mirror_min_azimuth_deg: float = param(100.0, _NONNEG)
+    # sporadic gross spikes
+    spikes: bool = param(True, _FLAG)
+    spike_rate: float = param(0.002, _UNIT)
+    spike_size_m: tuple[float, float] = param((0.15, 0.50), *_SPAN)
+    spike_reported_tracked: float = param(0.7, _UNIT)
+    # lost bodies and dropped frames
+    body_lost: bool = param(True, _FLAG)
+    body_lost_rate_per_s: float = param(0.02, _NONNEG)
+    body_lost_duration_s: tuple[float, float] = param((0.1, 1.0), *_SPAN)
+    drops: bool = param(True, _FLAG)
+    drop_rate: float = param(0.003, _UNIT)
+    # host clocks
+    clock: bool = param(True, _FLAG)
+    clock_offset_max_ms: float = param(80.0, _NONNEG)
+    clock_drift_ppm: float = param(50.0, _NONNEG)
+    clock_jitter_ms: float = param(2.0, _NONNEG)
+    # a second person walking past
+    second_person: bool = param(True, _FLAG)
+    second_person_rate_per_min: float = param(1.0, _NONNEG)
+    second_person_duration_s: tuple[float, float] = param((2.0, 4.0), *_SPAN)
+    # labelling: a joint-frame is a gross outlier when farther than this from the truth
+    gross_threshold_m: float = param(0.10, _POS)
 
     @staticmethod
     def from_names(spec: str) -> FaultConfig:
         """``"all"``, ``"none"``, a comma list of names (``"spikes,occlusion"``), or ``"all"``
-        minus names (``"all,-mirror"``). Names: see ``FAULT_NAMES``. Raises ParameterError."""
-        items = [s.strip() for s in spec.split(",") if s.strip()]
-        _require(bool(items), "faults", "empty fault list (use 'all' or 'none')")
+        minus names (``"all,-mirror"``). Names: see ``FAULT_NAMES``. Raises InvalidParameter
+        naming ``faults`` (:data:`FAULT_LIST` says what is wrong)."""
+        why = FAULT_LIST.problem(spec)
+        if why is not None:
+            raise InvalidParameter("faults", f" = {spec!r}: {why}")
         on: set[str] = set()
-        for it in items:
+        for it in _fault_items(spec):
             if it == "all":
                 on |= set(FAULT_NAMES)
             elif it == "none":
                 on.clear()
             elif it.startswith("-"):
-                _require(it[1:] in FAULT_NAMES, "faults", f"unknown fault {it[1:]!r} (known: {', '.join(FAULT_NAMES)})")
                 on.discard(it[1:])
             else:
-                _require(it in FAULT_NAMES, "faults",
-                         f"unknown fault {it!r} (known: all, none, {', '.join(FAULT_NAMES)})")
                 on.add(it)
         flags: dict[str, Any] = {n: (n in on) for n in FAULT_NAMES}
         return FaultConfig(**flags)
@@ -448,37 +460,33 @@ class FaultConfig:
 
 
 @dataclass(frozen=True)
-class SimConfig:
+class SimConfig(Params):
     """One simulated session.
 
     Attributes:
-        duration_s: length of the session, s (the paper: one minute per subject).
-        rate_hz: nominal frame rate of every sensor (Kinect v2 body frames: 30 Hz).
-        seed: seed of ``numpy.random.SeedSequence``; equal configs give identical output.
+        duration_s: length of the session, s (the paper: one minute per subject), in (0, 3600].
+        rate_hz: nominal frame rate of every sensor, Hz (Kinect v2 body frames: 30), in (0, 120];
+            ``duration_s * rate_hz`` must give at least 2 frames.
+        seed: seed of ``numpy.random.SeedSequence``, an integer >= 0 (numpy integers become
+            ``int``); equal configs give identical output.
         subject, rig, faults: see their classes.
     """
 
-    duration_s: float = 60.0
-    rate_hz: float = 30.0
-    seed: int = 0
-    subject: SubjectConfig = field(default_factory=SubjectConfig)
-    rig: RigConfig = field(default_factory=RigConfig)
-    faults: FaultConfig = field(default_factory=FaultConfig)
+    _rules = (
+        Rule(("duration_s", "rate_hz"), lambda c: c.duration_s * c.rate_hz >= 2,
+             "must give at least 2 frames (duration_s * rate_hz >= 2)"),
+    )
+
+    duration_s: float = param(60.0, Interval(float, 0, 3600, closed="right", finite=True))
+    rate_hz: float = param(30.0, Interval(float, 0, 120, closed="right", finite=True))
+    seed: int = param(0, Interval(int, 0, None))
+    subject: SubjectConfig = param(factory=SubjectConfig)
+    rig: RigConfig = param(factory=RigConfig)
+    faults: FaultConfig = param(factory=FaultConfig)
 
     def __post_init__(self) -> None:
-        _finite("duration_s", self.duration_s)
-        _require(self.duration_s > 0, "duration_s", f"must be > 0 s, got {self.duration_s}")
-        _require(self.duration_s <= 3600, "duration_s", f"must be <= 3600 s, got {self.duration_s}")
-        _finite("rate_hz", self.rate_hz)
-        _require(self.rate_hz > 0, "rate_hz", f"must be > 0 Hz, got {self.rate_hz}")
-        _require(self.rate_hz <= 120, "rate_hz", f"must be <= 120 Hz, got {self.rate_hz}")
-        _require(self.duration_s * self.rate_hz >= 2, "duration_s",
-                 f"{self.duration_s} s at {self.rate_hz} Hz gives fewer than 2 frames")
-        _require(isinstance(self.seed, numbers.Integral) and not isinstance(self.seed, bool) and self.seed >= 0,
-                 "seed", f"must be an integer >= 0, got {self.seed!r}")
+        super().__post_init__()
         object.__setattr__(self, "seed", int(self.seed))  # numpy integers -> int (JSON, SeedSequence)
-        for name, cls in (("subject", SubjectConfig), ("rig", RigConfig), ("faults", FaultConfig)):
-            _require(isinstance(getattr(self, name), cls), name, f"must be a {cls.__name__}")
 
     @property
     def n_frames(self) -> int:
