@@ -25,13 +25,13 @@ s08`` when the sessions left out are all the ones after, or before, a point in t
 from __future__ import annotations
 
 import logging
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinlog.errors import ParameterError, StageError
+from kinlog.params import Interval, Params, param
 from kinlog.stages.align.params import RigidParams
 from kinlog.stages.align.rigid import RigidFit, fit_rigid
 from kinlog.stages.align.transforms import usable
@@ -45,7 +45,7 @@ DEFAULT_MAX_CHI2 = 36.0
 
 
 @dataclass(frozen=True)
-class PoolParams:
+class PoolParams(Params):
     """Parameters of the pooled rig calibration.
 
     Attributes:
@@ -53,18 +53,14 @@ class PoolParams:
         max_disagreement_chi2: a session's own fit of a sensor disagrees with the pool of
             the others when its chi-square (6 dof: rotation and subject-centre position,
             each under the sum of both fits' posterior covariances) exceeds this.
+            A finite number > 0.
         min_sessions: fewest sessions a sensor's pool keeps; below it nothing is left out.
+            An integer >= 1.
     """
 
-    rigid: RigidParams = field(default_factory=RigidParams)
-    max_disagreement_chi2: float = DEFAULT_MAX_CHI2
-    min_sessions: int = 2
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_disagreement_chi2) and self.max_disagreement_chi2 > 0):
-            raise ParameterError(f"max_disagreement_chi2={self.max_disagreement_chi2!r}: must be a number > 0")
-        if self.min_sessions < 1:
-            raise ParameterError(f"min_sessions={self.min_sessions!r}: must be >= 1")
+    rigid: RigidParams = param(factory=RigidParams)
+    max_disagreement_chi2: float = param(DEFAULT_MAX_CHI2, Interval(float, 0, None, closed="neither", finite=True))
+    min_sessions: int = param(2, Interval(int, 1, None))
 
 
 @dataclass(frozen=True, eq=False)
