@@ -36,10 +36,13 @@ import numpy as np
 
 from kinlog.errors import StageError
 from kinlog.joints import ROLES, JointSet, role
+from kinlog.params import Interval, Params, param
+
+_POS = Interval(float, 0, None, closed="neither", finite=True)
 
 
 @dataclass(frozen=True)
-class LabFrameParams:
+class LabFrameParams(Params):
     """Stance selection for :func:`lab_frame`.
 
     Attributes:
@@ -56,16 +59,23 @@ class LabFrameParams:
             orthogonal to the line between the feet.
         max_body_tilt_deg: a floor normal farther than this from the feet-to-pelvis direction
             raises StageError (the data is not a person standing or walking on a floor).
+
+    Declared constraints (InvalidParameter naming ``lab_frame.<field>``): the thresholds > 0,
+    ``min_spread_m`` >= 0, ``iterations`` and ``smooth_frames`` >= 1, ``min_run`` >= 2 (a line
+    through a run needs two frames), ``min_stance`` >= 3 (a plane needs three points),
+    ``max_body_tilt_deg`` in (0, 90] (the normal is oriented along the body, so the tilt is at most 90).
     """
 
-    stance_band_m: float = 0.03
-    stance_vspeed_m: float = 0.01
-    iterations: int = 3
-    min_stance: int = 20
-    smooth_frames: int = 5
-    min_run: int = 4
-    min_spread_m: float = 0.02
-    max_body_tilt_deg: float = 30.0
+    _section = "lab_frame"
+
+    stance_band_m: float = param(0.03, _POS)
+    stance_vspeed_m: float = param(0.01, _POS)
+    iterations: int = param(3, Interval(int, 1, None))
+    min_stance: int = param(20, Interval(int, 3, None))  # a plane needs three points
+    smooth_frames: int = param(5, Interval(int, 1, None))
+    min_run: int = param(4, Interval(int, 2, None))  # a line through a run needs two frames
+    min_spread_m: float = param(0.02, Interval(float, 0, None, finite=True))
+    max_body_tilt_deg: float = param(30.0, Interval(float, 0, 90, closed="right"))
 
 
 # the ankles give the floor's orientation (their stance path is flatter than the foot joint's,
