@@ -39,7 +39,8 @@ def calibrate(
     import dataclasses
 
     from kinlog.cli._params import stage_params
-    from kinlog.errors import InputError, ParameterError
+    from kinlog.errors import InputError
+    from kinlog.params import InvalidParameter
     from kinlog.pipeline.batch import _natural, find_sessions
     from kinlog.stages.align.pool import PoolParams
     from kinlog.tasks.calibrate import run_calibrate
@@ -49,8 +50,8 @@ def calibrate(
     if max_chi2 is not None:
         try:
             params = dataclasses.replace(params, max_disagreement_chi2=max_chi2)
-        except ParameterError as err:
-            raise ParameterError(f"--max-chi2: {err}") from err
+        except InvalidParameter as err:
+            raise InvalidParameter("--max-chi2", err.detail) from err
     root = archive
     dirs = find_sessions(root)
     aligned_only = sorted({p.parent for p in root.rglob("aligned.mcap") if p.is_file()} - set(dirs))
