@@ -1,5 +1,10 @@
 """Simulator parameters: frozen dataclasses, every default in this one file.
 
+Each field declares its constraints beside it (:func:`kinlog.params.param`; cross-field ones are
+``_rules``); constructing a config checks them with the one validator of :mod:`kinlog.params`
+and raises :class:`~kinlog.params.InvalidParameter` whose ``key`` names the field
+(``subject.height_m``, ``rig.sensors[2].distance_m``, ``faults.spike_rate``, ``duration_s``).
+
 ``docs/simulator.md`` lists each parameter with the published Kinect v2 / gait figure its
 default comes from, and says which defaults are estimates.
 
@@ -43,8 +48,6 @@ FAULT_NAMES = (
     "noise", "bias", "occlusion", "leg_swap", "mirror", "spikes", "body_lost", "drops",
     "clock", "second_person",
 )
-
-
 _NO_DEFAULT: Any = MISSING
 
 
