@@ -169,7 +169,7 @@ def _fit_sessions(pairs: list[Pairs], rp: RigidParams, name: str) -> RigidFit:
     return fit_rigid(src, dst, rp, name=name, n_frames=sum(p.n_frames for p in pairs), joint=joint)
 
 
-def _check(a: RigidFit, pool: RigidFit, n_pool: int, inside: bool) -> tuple[float, float, float]:
+def _disagreement(a: RigidFit, pool: RigidFit, n_pool: int, inside: bool) -> tuple[float, float, float]:
     """(rotation angle deg, centre distance m, chi-square with 6 dof) of a session's own fit
     ``a`` against the pooled fit, at ``a``'s subject centre.
 
@@ -234,9 +234,9 @@ def pool_sensor(sensor: str, names: tuple[str, ...], pairs: list[Pairs], params:
 
     def checks_of(pool: RigidFit) -> dict[int, tuple[float, float, float]]:
         if len(keep) < 2:
-            return {i: (0.0, 0.0, 0.0) if i in keep else _check(own[i], pool, len(keep), False)
+            return {i: (0.0, 0.0, 0.0) if i in keep else _disagreement(own[i], pool, len(keep), False)
                     for i in range(len(names))}
-        return {i: _check(own[i], pool, len(keep), i in keep) for i in range(len(names))}
+        return {i: _disagreement(own[i], pool, len(keep), i in keep) for i in range(len(names))}
 
     checks = checks_of(fit)
     # leave out the worst-disagreeing session and refit, while one disagrees
