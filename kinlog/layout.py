@@ -26,3 +26,5 @@ BASELINES: dict[str, tuple[str, str, str]] = {
     "RO+AWF": ("fused.ro-awf.mcap", "awf-paper", ALIGNED),
 }
 BASELINE_FILES = (CLEAN_INITIAL, ALIGNED_INITIAL, *(f for f, _, _ in BASELINES.values()))
+# every file the report reads (hashed when present: a missing baseline is reported missing)
+REPORT_INPUTS = (RAW, CLEAN, ALIGNED, FUSED, REFERENCE, *BASELINE_FILES)

@@ -17,6 +17,7 @@ from kinlog.errors import EmptyInputError, InputError, KinlogError, SchemaError
 from kinlog.io import codec
 from kinlog.io.integrity import READ_ERRORS, iter_chunk_messages, read_summary, recover_hint, verify_file
 from kinlog.io.provenance import PROVENANCE, SUMMARY, Provenance
+from kinlog.layout import REFERENCE
 from kinlog.schemas import kinlog_pb2 as pb
 from kinlog.types import Calibration, FusionWeights, RawBodies, Reference, SensorInfo, Skeletons, Truth
 
@@ -365,7 +366,7 @@ def read_reference(src: str | Path | Recording) -> Reference:
     SchemaError for a channel of the wrong schema. A session folder means its ``reference.mcap``.
     """
     if not isinstance(src, Recording) and Path(src).is_dir():
-        src = Path(src) / "reference.mcap"
+        src = Path(src) / REFERENCE
     rec = _open(src)
     if codec.REFERENCE_TOPIC not in rec.channels or codec.REFERENCE_INFO_TOPIC not in rec.channels:
         raise InputError(f"{rec.path}: no /reference/body and /reference/info channels "

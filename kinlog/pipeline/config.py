@@ -157,12 +157,10 @@ def pipeline_from_dict(doc: Mapping[str, Any], *, source: str = "<dict>",
     return Pipeline(name=name.strip(), description=description, report=report, source=source, **built)
 
 
-def build_params(cls: type, table: Mapping[str, Any], section: str, source: str = "<dict>", *,
-                 use_module_hook: bool = True) -> Any:
+def build_params(cls: type, table: Mapping[str, Any], section: str, source: str = "<dict>") -> Any:
     """One TOML table (or a provenance's parameters) -> ``cls``, by the one loader
-    (:func:`kinlog.params.loader.from_table`); ``use_module_hook`` is ignored (there are no
-    per-stage converters any more). Raises ParameterError naming ``source`` and ``section.key``."""
-    del use_module_hook
+    (:func:`kinlog.params.loader.from_table`). Raises ParameterError naming ``source`` and
+    ``section.key``."""
     return from_table(cls, table, section, source=source)
 
 

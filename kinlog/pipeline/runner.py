@@ -25,7 +25,7 @@ from typing import Any
 from kinlog.errors import InputError, KinlogError, ParameterError
 from kinlog.io import Recording, session_id_of, sha256_file
 from kinlog.io.atomic import atomic_write_text, remove_stale_temporaries
-from kinlog.layout import ALIGNED, BASELINE_FILES, CLEAN, FUSED, RAW, REFERENCE, REPORT_JSON
+from kinlog.layout import ALIGNED, RAW, REPORT_JSON
 from kinlog.pipeline.config import Pipeline, build_params, canonical_json, params_class, params_json
 from kinlog.pipeline.lock import session_lock
 from kinlog.pipeline.preflight import preflight
@@ -34,8 +34,6 @@ from kinlog.pipeline.steps import Step, baseline_steps, build_steps
 log = logging.getLogger(__name__)
 
 RUN_RECORD = "run.json"
-# files the report reads; a change to any of them makes the report stale
-REPORT_INPUTS = (RAW, CLEAN, ALIGNED, FUSED, REFERENCE, *BASELINE_FILES)
 
 Progress = Callable[[str, str, str], None]
 """``progress(step, event, detail)``: event is ``start``, ``ran`` or ``skipped``."""
@@ -129,6 +127,15 @@ def default_tasks() -> dict[str, Callable[..., Any]]:
             "report": run_report, "preflight": preflight}
 
 
+def _task_table(tasks: Mapping[str, Callable[..., Any]] | None) -> dict[str, Callable[..., Any]]:
+    """The given task table (tests' fakes) or the real one."""
+    return dict(tasks) if tasks is not None else default_tasks()
+
+
+def _quiet(step: str, event: str, detail: str) -> None:
+    """A ``Progress`` that reports nothing."""
+
+
 def run_report(session_dir: Path, options: Any, *, rrd: bool = True, pipeline: str = "") -> dict[str, Any]:
     """``report.md``/``report.json``/figures (and ``report.rrd``) of a session: ``kinlog.report.write_report``."""
     from kinlog.report import write_report
@@ -157,7 +164,7 @@ def run_session(
     """
     sdir = Path(session_dir)
     _check_session_folder(sdir)
-    table = dict(tasks) if tasks is not None else default_tasks()
+    table = _task_table(tasks)
     if "preflight" in table:  # a test's table of fake tasks has none
         table["preflight"](pipeline, sdir / RAW)
     with session_lock(sdir):
@@ -179,8 +186,7 @@ def run_baselines(session_dir: str | Path, *, force: bool = False,
         raise InputError(f"{sdir}: not a session folder")
     steps = baseline_steps(params_class("clean")(), _recorded_align_params(sdir / ALIGNED), params_class("fuse")())
     with session_lock(sdir):
-        walk = _Walk(sdir, dict(tasks) if tasks is not None else default_tasks(), "", False, force,
-                     lambda step, event, detail: None, {})
+        walk = _Walk(sdir, _task_table(tasks), "", False, force, _quiet, {})
         return [walk.run(s) for s in steps if all((sdir / n).exists() for n in s.inputs)]
 
 
@@ -237,8 +243,7 @@ def run_steps(
     sdir = Path(session_dir)
     _check_session_folder(sdir)
     _check_calibration(pipeline)
-    walk = _Walk(sdir, dict(tasks) if tasks is not None else default_tasks(), pipeline.name, rrd, force,
-                 progress or (lambda step, event, detail: None), _read_run_record(sdir))
+    walk = _Walk(sdir, _task_table(tasks), pipeline.name, rrd, force, progress or _quiet, _read_run_record(sdir))
     runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
     report = sdir / REPORT_JSON
     run = SessionRun(
@@ -286,12 +291,13 @@ class _Walk:
     def freshness(self, step: Step, rrd_path: Path | None) -> tuple[bool, str]:
         if step.has_provenance:
             return _step_is_fresh(step, self.sdir, rrd_path, self.hashes)
-        return _report_is_fresh(self.sdir, self.record, self.inputs(step), _options(step), self.rrd, self.ran)
+        return _report_is_fresh(self.sdir, self.record.get(step.name), self.inputs(step), params_json(step.params),
+                                self.rrd, self.ran)
 
     def call(self, step: Step, rrd_path: Path | None) -> Any:
         if not step.has_provenance:  # the report: the folder and its options; run.json keeps its inputs
             summary = self.table[step.task](self.sdir, step.params, rrd=self.rrd, pipeline=self.pipeline)
-            self.record[step.name] = {"inputs": self.inputs(step), "options": _options(step), "rrd": self.rrd}
+            self.record[step.name] = {"inputs": self.inputs(step), "options": params_json(step.params), "rrd": self.rrd}
             return summary
         paths = {key: self.sdir / name for key, name in step.paths}
         return self.table[step.task](self.sdir / step.inputs[0], self.sdir / step.output, step.params,
@@ -300,10 +306,6 @@ class _Walk:
     def inputs(self, step: Step) -> dict[str, str]:
         """name -> SHA-256 of the step's inputs that exist."""
         return {n: self.hashes.get(self.sdir / n) for n in step.inputs if (self.sdir / n).exists()}
-
-
-def _options(step: Step) -> str:
-    return params_json(step.params)
 
 
 def _check_calibration(pipeline: Pipeline) -> None:
@@ -384,13 +386,13 @@ def _locate(entry: Mapping[str, str], session_dir: Path) -> Path | None:
     return None
 
 
-def _report_is_fresh(sdir: Path, record: Mapping[str, Any], inputs: Mapping[str, str], options: str,
+def _report_is_fresh(sdir: Path, prev: Any, inputs: Mapping[str, str], options: str,
                      rrd: bool, upstream_ran: bool) -> tuple[bool, str]:
+    """(up to date?, why) for the report, from ``prev``: the run record's entry of its last run."""
     if upstream_ran:
         return False, "a stage ran"
     if not (sdir / REPORT_JSON).exists():
         return False, f"no {REPORT_JSON} yet"
-    prev = record.get("report")
     if not isinstance(prev, Mapping):
         return False, f"no record of what {REPORT_JSON} was made from"
     if prev.get("options") != options:

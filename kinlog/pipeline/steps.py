@@ -28,14 +28,13 @@ from kinlog.layout import (
     ALIGNED,
     ALIGNED_INITIAL,
     ALIGNED_PASS1,
-    BASELINE_FILES,
     BASELINES,
     CLEAN,
     CLEAN_INITIAL,
     CLEAN_PASS1,
     FUSED,
     RAW,
-    REFERENCE,
+    REPORT_INPUTS,
     REPORT_JSON,
 )
 
@@ -89,9 +88,7 @@ def build_steps(pipeline: Any) -> list[Step]:
     if not pipeline.report.enabled:
         return steps
     steps += baseline_steps(pipeline.clean, pipeline.align, pipeline.fuse)
-    # every file the report reads (hashed when present: a missing baseline is reported missing)
-    inputs = (RAW, CLEAN, ALIGNED, FUSED, REFERENCE, *BASELINE_FILES)
-    return [*steps, Step("report", "report", inputs, REPORT_JSON, pipeline.report)]
+    return [*steps, Step("report", "report", REPORT_INPUTS, REPORT_JSON, pipeline.report)]
 
 
 def _clean_steps(pipeline: Any) -> list[Step]:

@@ -44,7 +44,7 @@ import numpy as np
 from kinlog.errors import InputError, KinlogError
 from kinlog.io import Recording, read_calibrations, read_fused, read_raw, read_skeletons, read_truth, read_weights
 from kinlog.joints import JointSet
-from kinlog.layout import ALIGNED_INITIAL, BASELINES, CLEAN_INITIAL
+from kinlog.layout import ALIGNED, ALIGNED_INITIAL, BASELINES, CLEAN, CLEAN_INITIAL, FUSED, RAW
 from kinlog.metrics import truth as tm
 from kinlog.metrics.bones import bone_lengths, bone_table, nanstd, table1_bones
 from kinlog.metrics.gait import GaitResult, gait, knee_flexion
@@ -57,7 +57,7 @@ from kinlog.types import Calibration, Correction, Fault, FusionWeights, Reason, 
 log = logging.getLogger(__name__)
 
 REPORT_VERSION = 1
-FILES = {"raw": "raw.mcap", "clean": "clean.mcap", "aligned": "aligned.mcap", "fused": "fused.mcap"}
+FILES = {"raw": RAW, "clean": CLEAN, "aligned": ALIGNED, "fused": FUSED}
 METHODS = ("AWF", "RO+AF", "RO+AWF", "kinlog")
 # the paper's fuse method of each of its settings
 PAPER_FUSE = {m: method for m, (_, method, _) in BASELINES.items()}
@@ -398,12 +398,12 @@ def _settings(sess: _Session, nulls: _Nulls) -> _Settings:
     fused: dict[str, Skeletons | None] = dict.fromkeys(METHODS)
     inputs: dict[str, dict[str, Skeletons] | None] = dict.fromkeys(METHODS)
     params: dict[str, Any] = dict.fromkeys(METHODS)
-    aligned_of = {"AWF": sess.aligned_initial, "RO+AF": sess.aligned, "RO+AWF": sess.aligned}
+    aligned_of = {ALIGNED_INITIAL: sess.aligned_initial, ALIGNED: sess.aligned}  # a baseline's input file
     for m, (name, _, aligned_name) in BASELINES.items():
         if m not in sess.baselines:
             nulls.null(f"methods.{m}", f"{name} missing or unreadable (the baseline step makes it from {aligned_name})")
             continue
-        fused[m], inputs[m] = sess.baselines[m], aligned_of[m]
+        fused[m], inputs[m] = sess.baselines[m], aligned_of[aligned_name]
         params[m], note = _fuse_params(sess.dir / name)
         if note:
             sess.notes.append(note)

@@ -24,13 +24,14 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinlog.errors import InputError, KinlogError, ParameterError
+from kinlog.layout import REFERENCE
 from kinlog.metrics import reference as rm
 from kinlog.metrics.gait_events import StrideTable, stride_table, summarise
 from kinlog.metrics.reference import ReferenceSeries
 from kinlog.stages.align.params import TimeSyncParams
 from kinlog.types import RigidTransform, Skeletons
 
-REFERENCE_FILE = "reference.mcap"
+REFERENCE_FILE = REFERENCE
 ANCHORS = ("kinlog", "RO+AWF", "RO+AF")  # the fusion the reference is aligned against, in order
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from kinlog.adapters._common import BadFrames
 from kinlog.errors import OutputError, ParameterError
 from kinlog.io import McapOut, Provenance, input_record, new_session_id, sha256_file
+from kinlog.layout import REFERENCE
 from kinlog.types import RawBodies, SensorInfo
 
 log = logging.getLogger(__name__)
@@ -202,7 +203,7 @@ def import_reference(path: str | Path, output: str | Path, *, fmt: str | None = 
 
     out = Path(output)
     if out.is_dir():
-        out = out / "reference.mcap"
+        out = out / REFERENCE
     ref, summary = read_mocap(path, fmt, marker_map)
     _check_reference(Path(path), ref)
     sid = None

@@ -123,15 +123,14 @@ class P:
 def test_generic_mapping_handles_optional_literal_and_tables() -> None:
     from kinlog.pipeline.config import build_params
 
-    p = build_params(P, {"limit": 2, "side": "right", "bands": {"knee": [0, 1]}}, "x", "f.toml",
-                     use_module_hook=False)
+    p = build_params(P, {"limit": 2, "side": "right", "bands": {"knee": [0, 1]}}, "x", "f.toml")
     assert p == P(limit=2.0, side="right", bands={"knee": (0.0, 1.0)})
     with pytest.raises(ParameterError, match=r"x\.side must be one of 'left', 'right'"):
-        build_params(P, {"side": "up"}, "x", "f.toml", use_module_hook=False)
+        build_params(P, {"side": "up"}, "x", "f.toml")
     with pytest.raises(ParameterError, match=r"x\.limit must be float"):
-        build_params(P, {"limit": "far"}, "x", "f.toml", use_module_hook=False)
+        build_params(P, {"limit": "far"}, "x", "f.toml")
     with pytest.raises(ParameterError, match=r"x\.bands\.knee must be an array of 2 values"):
-        build_params(P, {"bands": {"knee": [1, 2, 3]}}, "x", "f.toml", use_module_hook=False)
+        build_params(P, {"bands": {"knee": [1, 2, 3]}}, "x", "f.toml")
 
 
 def test_the_old_name_of_the_default_fusion_still_loads(tmp_path: Path) -> None:
