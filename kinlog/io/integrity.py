@@ -228,20 +228,24 @@ def _decompressed(chunk: Chunk) -> bytes:
     return data
 
 
-def iter_chunk_messages(path: Path, fh: Any, summary: Any, channel_ids: Iterable[int]) -> Iterator[Message]:
+def iter_chunk_messages(path: Path, fh: Any, summary: Any, channel_ids: Iterable[int],
+                        window: tuple[int, int] | None = None) -> Iterator[Message]:
     """Messages of the given channels, chunk by chunk in file order, each chunk's CRC checked.
 
-    A chunk that fails (CRC, decompression, a record cut short) is one InputError naming its
-    channels and time range. Files without chunk indexes are read linearly, CRCs checked.
+    ``window`` = (start_ns, stop_ns): only messages with ``start_ns <= log_time < stop_ns``;
+    chunks whose indexed time range lies outside it are not read. A chunk that fails (CRC,
+    decompression, a record cut short) is one InputError naming its channels and time range.
+    Files without chunk indexes are read linearly, CRCs checked.
     """
     wanted = set(channel_ids)
+    lo, hi = window if window is not None else (-(1 << 63), 1 << 64)
     if not summary.chunk_indexes:
         from mcap.stream_reader import StreamReader
 
         fh.seek(0)
         try:
             for rec in StreamReader(fh, validate_crcs=True).records:
-                if isinstance(rec, Message) and rec.channel_id in wanted:
+                if isinstance(rec, Message) and rec.channel_id in wanted and lo <= rec.log_time < hi:
                     yield rec
         except READ_ERRORS as err:
             raise InputError(f"{path}: corrupt MCAP data ({type(err).__name__}: {err}); {recover_hint(path)}") from err
@@ -249,8 +253,13 @@ def iter_chunk_messages(path: Path, fh: Any, summary: Any, channel_ids: Iterable
     for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
         if ci.message_index_offsets and not wanted.intersection(ci.message_index_offsets):
             continue
+        if ci.message_end_time < lo or ci.message_start_time >= hi:
+            continue
         try:
             records = _read_chunk(fh, ci, wanted)
         except READ_ERRORS as err:
             raise chunk_error(path, summary, ci, err) from err
-        yield from records
+        if window is None:
+            yield from records
+        else:
+            yield from (m for m in records if lo <= m.log_time < hi)

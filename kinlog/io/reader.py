@@ -23,6 +23,8 @@ from kinlog.types import Calibration, FusionWeights, RawBodies, Reference, Senso
 
 log = logging.getLogger(__name__)
 
+Window = tuple[int, int] | None  # [start_ns, stop_ns) of log time; None = the whole recording
+
 MAGIC = b"\x89MCAP0\r\n"
 MAX_ABS_POSITION_M = 20.0  # no Kinect sees a joint farther than this; beyond it the data is damaged
 
@@ -110,12 +112,13 @@ class Recording:
             spans[topic] = (min(lo, message.log_time), max(hi, message.log_time))
         return spans
 
-    def _iter_messages(self, topics: list[str]) -> Iterable[tuple[str, Any]]:
-        """(topic, mcap Message) of ``topics`` in storage order, every chunk's CRC checked."""
+    def _iter_messages(self, topics: list[str], window: Window = None) -> Iterable[tuple[str, Any]]:
+        """(topic, mcap Message) of ``topics`` in storage order, every chunk's CRC checked
+        (only log times in ``window`` = [start_ns, stop_ns) when it is given)."""
         ids = {cid: ch.topic for cid, ch in self._chan_by_id.items() if ch.topic in set(topics)}
         try:
             with open(self.path, "rb") as fh:
-                for message in iter_chunk_messages(self.path, fh, self._summary, ids):
+                for message in iter_chunk_messages(self.path, fh, self._summary, ids, window):
                     yield ids[message.channel_id], message
         except KinlogError:
             raise
@@ -173,16 +176,18 @@ class Recording:
             raise SchemaError(msg)
         return ch
 
-    def raw_messages(self, topics: Iterable[str]) -> dict[str, list[bytes]]:
+    def raw_messages(self, topics: Iterable[str], window: Window = None) -> dict[str, list[bytes]]:
         """Serialized messages of each topic, each topic in log-time order: topic -> list of bytes.
 
         Reads the file once in storage order and sorts each topic by log time (stable), which
-        is cheaper than the reader's merged time order across chunks.
+        is cheaper than the reader's merged time order across chunks. ``window`` =
+        (start_ns, stop_ns): only the messages logged in [start_ns, stop_ns); only the chunks
+        that hold them are read, so a long recording is read a time window at a time.
         """
         topics = list(topics)
         data: dict[str, list[bytes]] = {t: [] for t in topics}
         times: dict[str, list[int]] = {t: [] for t in topics}
-        for topic, message in self._iter_messages(topics):
+        for topic, message in self._iter_messages(topics, window):
             data[topic].append(message.data)
             times[topic].append(message.log_time)
         for t in topics:
@@ -192,9 +197,9 @@ class Recording:
                 data[t] = [data[t][i] for i in order.tolist()]
         return data
 
-    def messages(self, topics: Iterable[str]) -> dict[str, list[Any]]:
+    def messages(self, topics: Iterable[str], window: Window = None) -> dict[str, list[Any]]:
         """Decoded messages of each topic, in log-time order: topic -> list of protobuf messages."""
-        raw = self.raw_messages(topics)
+        raw = self.raw_messages(topics, window)
         out: dict[str, list[Any]] = {}
         for t, datas in raw.items():
             cls = _PB_TYPES[self.channels[t].schema]
@@ -266,8 +271,10 @@ def _open(src: str | Path | Recording) -> Recording:
     return src if isinstance(src, Recording) else Recording(src)
 
 
-def read_raw(src: str | Path | Recording, sensors: Iterable[str] | None = None) -> dict[str, RawBodies]:
-    """All (or the named) sensors' raw body channels. Raises EmptyInputError if there are none."""
+def read_raw(src: str | Path | Recording, sensors: Iterable[str] | None = None, *,
+             window: Window = None) -> dict[str, RawBodies]:
+    """All (or the named) sensors' raw body channels (the frames logged in ``window`` =
+    [start_ns, stop_ns) when given). Raises EmptyInputError if there are none."""
     rec = _open(src)
     names = list(sensors) if sensors is not None else rec.sensors("body")
     if not names:
@@ -275,7 +282,7 @@ def read_raw(src: str | Path | Recording, sensors: Iterable[str] | None = None) 
     topics = [codec.raw_topic(s) for s in names]
     for t in topics:
         rec.require(t, "body")
-    datas = rec.raw_messages(topics)
+    datas = rec.raw_messages(topics, window)
     return {s: _decoded(rec, codec.decode_raw, s, codec.raw_topic(s), datas.pop(codec.raw_topic(s))) for s in names}
 
 
@@ -290,8 +297,9 @@ def read_infos(src: str | Path | Recording) -> dict[str, SensorInfo]:
 
 
 def read_skeletons(src: str | Path | Recording, prefix: str,
-                   sensors: Iterable[str] | None = None) -> dict[str, Skeletons]:
-    """``/<prefix>/<sensor>/body`` channels (prefix ``clean`` or ``aligned``)."""
+                   sensors: Iterable[str] | None = None, *, window: Window = None) -> dict[str, Skeletons]:
+    """``/<prefix>/<sensor>/body`` channels (prefix ``clean`` or ``aligned``); only the frames
+    logged in ``window`` = [start_ns, stop_ns) when given (a sensor with none has 0 frames)."""
     rec = _open(src)
     names = list(sensors) if sensors is not None else rec.sensors(prefix)
     if not names:
@@ -299,7 +307,7 @@ def read_skeletons(src: str | Path | Recording, prefix: str,
     topics = [codec.stage_topic(prefix, s) for s in names]
     for t in topics:
         rec.require(t, prefix)
-    datas = rec.raw_messages(topics)
+    datas = rec.raw_messages(topics, window)
     return {s: _decoded(rec, codec.decode_skeletons, s, codec.stage_topic(prefix, s),
                         datas.pop(codec.stage_topic(prefix, s))) for s in names}
 
@@ -314,20 +322,21 @@ def read_calibrations(src: str | Path | Recording) -> dict[str, Calibration]:
     return {s: codec.decode_calibration(msgs[codec.calibration_topic(s)][-1]) for s in names}
 
 
-def read_fused(src: str | Path | Recording) -> tuple[Skeletons, str, Any]:
-    """(fused Skeletons, method name, n_sensors uint8 (n_frames, n_joints))."""
+def read_fused(src: str | Path | Recording, *, window: Window = None) -> tuple[Skeletons, str, Any]:
+    """(fused Skeletons, method name, n_sensors uint8 (n_frames, n_joints)); the frames logged
+    in ``window`` = [start_ns, stop_ns) when given."""
     rec = _open(src)
     rec.require(codec.FUSED_TOPIC, "fused")
-    datas = rec.raw_messages([codec.FUSED_TOPIC])[codec.FUSED_TOPIC]
+    datas = rec.raw_messages([codec.FUSED_TOPIC], window)[codec.FUSED_TOPIC]
     out = _guard(rec, codec.FUSED_TOPIC, lambda: codec.decode_fused(datas, str(rec.path)))
     check_plausible(rec.path, codec.FUSED_TOPIC, out[0].t_ns, out[0].positions, out[0].valid)
     return out
 
 
-def read_weights(src: str | Path | Recording) -> FusionWeights:
+def read_weights(src: str | Path | Recording, *, window: Window = None) -> FusionWeights:
     rec = _open(src)
     rec.require(codec.WEIGHTS_TOPIC, "weights")
-    datas = rec.raw_messages([codec.WEIGHTS_TOPIC])[codec.WEIGHTS_TOPIC]
+    datas = rec.raw_messages([codec.WEIGHTS_TOPIC], window)[codec.WEIGHTS_TOPIC]
     return _guard(rec, codec.WEIGHTS_TOPIC, lambda: codec.decode_weights(datas))
 
 
@@ -335,17 +344,19 @@ def has_truth(src: str | Path | Recording) -> bool:
     return codec.TRUTH_BODY_TOPIC in _open(src).channels
 
 
-def read_truth(src: str | Path | Recording) -> Truth | None:
-    """The simulator's truth, or None when the file has no /truth channels."""
+def read_truth(src: str | Path | Recording, *, window: Window = None) -> Truth | None:
+    """The simulator's truth, or None when the file has no /truth channels; its per-frame
+    channels (body, faults) only in ``window`` = [start_ns, stop_ns) when given (the sensor
+    poses, logged once, always)."""
     rec = _open(src)
     if codec.TRUTH_BODY_TOPIC not in rec.channels:
         return None
     rec.require(codec.TRUTH_BODY_TOPIC, "truth_body")
     pose_sensors = rec.sensors("truth_sensor")
     fault_sensors = rec.sensors("truth_faults")
-    topics = [codec.TRUTH_BODY_TOPIC] + [codec.truth_sensor_topic(s) for s in pose_sensors] + [
-        codec.truth_faults_topic(s) for s in fault_sensors]
-    datas = rec.raw_messages(topics)
+    frames = [codec.TRUTH_BODY_TOPIC] + [codec.truth_faults_topic(s) for s in fault_sensors]
+    datas = rec.raw_messages(frames, window)
+    datas.update(rec.raw_messages([codec.truth_sensor_topic(s) for s in pose_sensors]))
     poses = {s: _parse(pb.TruthSensor, datas[codec.truth_sensor_topic(s)][0], rec.path, codec.truth_sensor_topic(s))
              for s in pose_sensors}
     return _guard(rec, codec.TRUTH_BODY_TOPIC, lambda: codec.decode_truth(
