@@ -18,9 +18,10 @@ from kinlog.adapters.simulate.labels import (
     truth_at,
     truth_in_sensor,
 )
-from kinlog.adapters.simulate.sim import SimResult, session_key, simulate
+from kinlog.adapters.simulate.sim import SimResult, session_key, simulate, simulate_chunks
 
 __all__ = [
     "FAULT_NAMES", "FaultConfig", "RigConfig", "SensorPlacement", "SimConfig", "SimResult", "SubjectConfig",
-    "gross_outlier_mask", "session_key", "simulate", "true_label_index", "truth_at", "truth_in_sensor",
+    "gross_outlier_mask", "session_key", "simulate", "simulate_chunks", "true_label_index", "truth_at",
+    "truth_in_sensor",
 ]

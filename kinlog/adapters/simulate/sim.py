@@ -18,32 +18,48 @@ Labels (``Truth.faults``, ``Truth.frame_faults``) follow the reported joint labe
 kept raw frame. ``Fault.GROSS`` marks joint-frames farther than ``gross_threshold_m`` from the
 true place of the joint they are labelled as, after undoing LEG_SWAP / MIRRORED relabelling:
 the outliers a cleaner must reject (see ``labels.py``).
+
+``simulate_chunks(config, chunk_s)`` yields the session a time chunk at a time (each a
+``SimResult`` of that chunk's frames), for long sessions in bounded memory: a first pass per
+sensor (``plan.py``) makes the draws that are not per frame and positions a generator at each
+per-frame random array, so the chunks draw exactly the numbers of the whole session; their
+concatenation is bit-identical to ``simulate(config)``.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 from kinlog.adapters.simulate import faults as fm
-from kinlog.adapters.simulate.body import N_JOINTS, J, Walker, make_walker
-from kinlog.adapters.simulate.config import FaultConfig, SensorPlacement, SimConfig
-from kinlog.adapters.simulate.rig import facing_angle_deg, in_view, rig_poses
+from kinlog.adapters.simulate.body import N_JOINTS, make_walker
+from kinlog.adapters.simulate.config import FaultConfig, SimConfig
+from kinlog.adapters.simulate.plan import (
+    KINECT_ID_BASE,
+    Passer,
+    SensorPlan,
+    Session,
+    chunk_bounds,
+    frame_grid,
+    passers_by,
+    plan_sensor,
+)
+from kinlog.adapters.simulate.rig import in_view, rig_poses
 from kinlog.joints import KINECT_V2
 from kinlog.types import (
     Fault,
     FrameFault,
     RawBodies,
-    RigidTransform,
     SensorInfo,
     TrackingState,
     Truth,
 )
 
-KINECT_ID_BASE = 72057594037927936  # Kinect v2 tracking ids are large 64-bit numbers
 MIRROR = KINECT_V2.mirror
 LEG_MIRROR = KINECT_V2.leg_mirror
 LEG_JOINTS = np.nonzero(np.arange(N_JOINTS) != LEG_MIRROR)[0]
@@ -84,40 +100,6 @@ def session_key(config: SimConfig) -> str:
     return "simulate:" + json.dumps(asdict(config), sort_keys=True, default=list)
 
 
-def _passers_by(config: SimConfig, rng: np.random.Generator) -> list[tuple[int, int, Walker, bool]]:
-    """Second-person episodes on the truth frame grid: (start, stop, walker, listed first)."""
-    fc = config.faults
-    if not fc.second_person:
-        return []
-    out = []
-    eps = fm.episodes(rng, config.n_frames, config.rate_hz, fc.second_person_rate_per_min / 60.0,
-                      fc.second_person_duration_s)
-    for a, b in eps:
-        height = rng.uniform(1.55, 1.90)
-        speed = rng.uniform(0.9, 1.3)
-        heading = rng.uniform(0, 2 * math.pi)
-        closest = rng.uniform(0.9, 1.5)
-        t_mid = 0.5 * (a + b) / config.rate_hz
-        d = np.array([math.cos(heading), 0.0, -math.sin(heading)])  # rot_y(heading) @ +x
-        nrm = np.array([d[2], 0.0, -d[0]])
-        origin = closest * nrm - speed * t_mid * d
-        sub = replace(config.subject, height_m=height, speed_mps=speed, cadence_spm=None, wander_m=0.0)
-        w = make_walker(sub, rng, config.duration_s, heading_rad=heading, origin=tuple(origin), travel_mps=speed)
-        out.append((a, b, w, bool(rng.random() < 0.3)))
-    return out
-
-
-def _clock(fc: FaultConfig, rng: np.random.Generator) -> tuple[int, float, float]:
-    """(offset ns, drift s/s, jitter sigma ns) of one host clock."""
-    if not fc.clock:
-        return 0, 0.0, 0.0
-    # offsets positive so host timestamps stay >= 0 (MCAP log times are unsigned)
-    jitter = fc.clock_jitter_ms * 1e6
-    offset = int(round(rng.uniform(0.0, fc.clock_offset_max_ms) * 1e6 + 5 * jitter + 1e6))
-    drift = float(rng.uniform(-fc.clock_drift_ppm, fc.clock_drift_ppm) * 1e-6)
-    return offset, drift, jitter
-
-
 @dataclass(eq=False)
 class _Report:
     """One sensor's report of the subject on the truth frame grid (n frames), reported labels.
@@ -132,92 +114,236 @@ class _Report:
     flags: np.ndarray
 
 
-def _noise(config: SimConfig, pose: RigidTransform, world: np.ndarray, cam_true: np.ndarray,
-           rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """(bias float64 (25, 3) m, noise float64 (n, 25, 3) m, sensor frame) of one sensor: a
-    constant per-joint bias and AR(1) Gaussian noise, partly shared within a limb, whose sigma
-    grows with distance and for joints seen edge-on, larger along the depth axis. ``world``
-    and ``cam_true`` (n, 25, 3) m: the truth in the world and the sensor frame."""
+def simulate(config: SimConfig | None = None) -> SimResult:
+    """Simulate one session. Deterministic for a given ``config`` (including its seed).
+
+    Raises ParameterError (from the config classes) for impossible parameters.
+    """
+    config = config or SimConfig()
+    (whole,) = simulate_chunks(config, 0.0)
+    return whole
+
+
+def simulate_chunks(config: SimConfig, chunk_s: float) -> Iterator[SimResult]:
+    """The session of ``config`` in time chunks of ``chunk_s`` seconds (0: one chunk): one
+    ``SimResult`` per chunk, in time order, holding that chunk's frames only (the truth's last
+    grid frame, one past the session, comes with the last chunk). Concatenated, the chunks are
+    exactly ``simulate(config)``: the same random numbers drawn in the same order (``plan.py``).
+    """
+    rig = config.rig
+    n = config.n_frames
+    chunk_frames = 0 if chunk_s <= 0 else max(1, int(math.ceil(chunk_s * config.rate_hz - 1e-9)))
+    ss = np.random.SeedSequence(config.seed)
+    # children: 0 subject, 1 second person, 2.. one per sensor (stable when sensors are added)
+    kids = ss.spawn(2 + len(rig.sensors))
+    walker = make_walker(config.subject, np.random.default_rng(kids[0]), config.duration_s)
+    passers = passers_by(config, np.random.default_rng(kids[1]))
+    session = Session(config, walker, passers, rig_poses(rig), chunk_frames)
+    plans = {place.name: plan_sensor(session, si, place, np.random.default_rng(kids[2 + si]))
+             for si, place in enumerate(rig.sensors)}
+    for f0, f1 in chunk_bounds(n, chunk_frames):
+        yield _chunk(session, plans, f0, f1)
+
+
+def _chunk(session: Session, plans: dict[str, SensorPlan], f0: int, f1: int) -> SimResult:
+    """Frames [f0, f1) of every sensor, and the truth on the grid frames [f0, f1) (plus frame
+    n, one past the session, in the last chunk: every sensor frame, phase < one period, then
+    lies inside the truth grid and interpolates without extrapolation)."""
+    config = session.config
+    runs = {s: _render(session, p, f0, f1) for s, p in plans.items()}
+    grid = frame_grid(f0, f1 + (f1 == config.n_frames), config.rate_hz)
+    truth = Truth(
+        t_ns=grid, world=session.walker.joints(grid * 1e-9), poses=session.poses,
+        clock_offset_ns={s: p.offset for s, p in plans.items()}, clock_drift={s: p.drift for s, p in plans.items()},
+        faults={s: r.faults for s, r in runs.items()}, frame_faults={s: r.frame_faults for s, r in runs.items()},
+        true_t_ns={s: r.true_t for s, r in runs.items()}, host_t_ns={s: r.host for s, r in runs.items()},
+        joint_set=KINECT_V2,
+    )
+    return SimResult(raws={s: r.raw for s, r in runs.items()}, infos={s: r.info for s, r in runs.items()},
+                     truth=truth, reference=config.rig.reference_name,
+                     sensor_truth={s: r.sensor_truth for s, r in runs.items()},
+                     subject_slot={s: r.slot for s, r in runs.items()}, config=config)
+
+
+@dataclass(frozen=True, eq=False)
+class _SensorRun:
+    """One simulated sensor over a chunk: its raw bodies and info, and its truth per kept raw
+    frame (m frames).
+
+    Attributes:
+        raw: RawBodies; info: SensorInfo (true pose as ``known_pose``).
+        faults: uint16 (m, 25) Fault bits; frame_faults: uint16 (m,) FrameFault bits.
+        true_t: int64 (m,) ns capture instants; host: int64 (m,) ns host timestamps.
+        sensor_truth: float64 (m, 25, 3) m, true joints (true labels) in the sensor frame.
+        slot: int8 (m,), the subject's body slot, -1 where absent.
+    """
+
+    raw: RawBodies
+    info: SensorInfo
+    faults: np.ndarray
+    frame_faults: np.ndarray
+    true_t: np.ndarray
+    host: np.ndarray
+    sensor_truth: np.ndarray
+    slot: np.ndarray
+
+
+def _render(session: Session, plan: SensorPlan, f0: int, f1: int) -> _SensorRun:
+    """Steps 1-7 of the module docstring for frames [f0, f1) of one sensor, drawing from its
+    plan's streams (so chunks must come in order)."""
+    config = session.config
     fc = config.faults
-    n = cam_true.shape[0]
+    k = f1 - f0
+    s = plan.place.name
+    true_t = frame_grid(f0, f1, config.rate_hz) + plan.phase
+    world = session.walker.joints(true_t * 1e-9)
+    cam_true = plan.pose.inverse().apply(world)
+    rep = _Report(cam_true.copy(), np.full((k, N_JOINTS), TrackingState.TRACKED, dtype=np.uint8),
+                  np.zeros((k, N_JOINTS), dtype=np.uint16))
+    noise = _noise(config, plan, world, cam_true)
+    if fc.bias:
+        rep.meas += plan.bias[None]
+    rep.meas += noise
+    missing = _occlusion(config, plan, world, cam_true, noise, rep, f0)
+    _spikes(fc, plan, missing, cam_true, rep)
+    _not_given_and_gross(fc, missing, cam_true, rep)
+    fflags = np.zeros(k, dtype=np.uint16)
+    passer_lost = _hidden_by_passers(fc, plan, world, rep, f0, f1)
+    rep = _relabel(plan, rep, f0, f1)
+    lost = _mask(plan.lost_eps, f0, f1) if fc.body_lost else np.zeros(k, dtype=bool)
+    lost |= passer_lost
+    fflags[lost] |= np.uint16(FrameFault.BODY_LOST)
+    rep.flags[lost] = F_NT | (F_MIRROR if plan.mirrored else np.uint16(0))
+    second = _second_person(plan.passers, f0, f1)
+    fflags[second.on] |= np.uint16(FrameFault.SECOND_PERSON)
+    drop_draw = plan.streams.drop.random(k)
+    keep = ~(drop_draw < fc.drop_rate) if fc.drops else np.ones(k, dtype=bool)
+    kept = np.nonzero(keep)[0]
+    before = np.concatenate([[not plan.carry.last_kept], ~keep[:-1]])  # previous frame was dropped
+    plan.carry.last_kept = bool(keep[-1])
+    fflags[before & keep] |= np.uint16(FrameFault.DROPPED_BEFORE)  # the first kept frame after drops
+    host = _host_clock(plan, true_t, f0)
+    device = plan.device_epoch + frame_grid(f0, f1, config.rate_hz)
+    raw, slot = _bodies(s, host, device, rep, lost, second, kept, plan)
+    info = SensorInfo(sensor=s, model="kinect_v2", serial=f"SIM{plan.si + 1:04d}",
+                      nominal_rate_hz=float(config.rate_hz), joint_set=KINECT_V2,
+                      known_pose=plan.pose, source="simulate")
+    return _SensorRun(raw=raw, info=info, faults=rep.flags[kept], frame_faults=fflags[kept], true_t=true_t[kept],
+                      host=host[kept], sensor_truth=cam_true[kept], slot=slot)
+
+
+def _mask(eps: list[tuple[int, int]], f0: int, f1: int) -> np.ndarray:
+    """bool (f1 - f0,): frames [f0, f1) inside one of the episodes ``eps`` ([a, b) frames)."""
+    m = np.zeros(f1 - f0, dtype=bool)
+    for a, b in eps:
+        if a < f1 and b > f0:
+            m[max(a, f0) - f0:min(b, f1) - f0] = True
+    return m
+
+
+def _host_clock(plan: SensorPlan, true_t: np.ndarray, f0: int) -> np.ndarray:
+    """int64 (k,) ns host timestamps of capture instants ``true_t`` (frames f0..): offset,
+    drift and jitter, made strictly increasing over the whole session."""
+    jit = plan.streams.jit.standard_normal(true_t.shape[0]) * plan.jitter
+    host = true_t + plan.offset + np.round(plan.drift * true_t + jit).astype(np.int64)
+    idx = np.arange(f0, f0 + true_t.shape[0])
+    run = np.maximum(np.maximum.accumulate(host + idx), plan.carry.host_max)
+    plan.carry.host_max = int(run[-1])
+    return run - idx
+
+
+def _ar1(gen: np.random.Generator, shape: tuple[int, ...], rho: float, n: int,
+         z: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The next ``shape[0]`` frames of unit-variance AR(1) noise along axis 0 (``fm.ar1_noise``
+    over the whole session of ``n`` frames, continued from filter state ``z``; None at the
+    session's first frame, which starts in the stationary distribution). Returns (noise, state)."""
+    w = gen.standard_normal(shape)
+    if rho <= 0 or n < 2:
+        return w, z
+    b, a = [np.sqrt(1 - rho * rho)], [1.0, -rho]
+    if z is None:
+        if shape[0] == 1:
+            return w, rho * w[:1]
+        rest, zf = lfilter(b, a, w[1:], axis=0, zi=rho * w[:1])
+        return np.concatenate([w[:1], rest], axis=0), zf
+    y, zf = lfilter(b, a, w, axis=0, zi=z)
+    return y, zf
+
+
+def _noise(config: SimConfig, plan: SensorPlan, world: np.ndarray, cam_true: np.ndarray) -> np.ndarray:
+    """Noise float64 (k, 25, 3) m, sensor frame: AR(1) Gaussian noise, partly shared within a
+    limb, whose sigma grows with distance and for joints seen edge-on, larger along the depth
+    axis. ``world`` and ``cam_true`` (k, 25, 3) m: the truth in the world and the sensor frame."""
+    fc = config.faults
+    k = cam_true.shape[0]
     dt = 1.0 / config.rate_hz
-    # draw every random stream unconditionally so switching one fault off leaves the others
-    # unchanged for the same seed
-    bias = rng.standard_normal((N_JOINTS, 3)) * fc.bias_sigma_m
+    carry = plan.carry
+    # every random stream is drawn whether or not its fault is on, so switching one fault off
+    # leaves the others unchanged for the same seed
     rho = math.exp(-dt / fc.noise_tau_s) if fc.noise_tau_s > 0 else 0.0
-    unit = fm.ar1_noise(rng, (n, N_JOINTS, 3), rho)
-    shared = fm.ar1_noise(rng, (n, len(fm.NOISE_GROUPS), 3), rho)[:, fm.noise_group()]
+    unit, carry.unit_z = _ar1(plan.streams.unit, (k, N_JOINTS, 3), rho, config.n_frames, carry.unit_z)
+    shared, carry.shared_z = _ar1(plan.streams.shared, (k, len(fm.NOISE_GROUPS), 3), rho, config.n_frames,
+                                  carry.shared_z)
     cshare = fc.noise_shared_fraction
-    unit = math.sqrt(1.0 - cshare) * unit + math.sqrt(cshare) * shared
+    unit = math.sqrt(1.0 - cshare) * unit + math.sqrt(cshare) * shared[:, fm.noise_group()]
     if not fc.noise:
-        return bias, np.zeros_like(unit)
+        return np.zeros_like(unit)
     dist = np.linalg.norm(cam_true, axis=-1)
     sigma = (fc.noise_sigma_m * fm.joint_noise_scale()[None]
              * (dist / fc.noise_ref_distance_m) ** fc.noise_distance_exponent
-             * (1.0 + fc.noise_edge_gain * fm.edge_on(pose.translation, world)))
+             * (1.0 + fc.noise_edge_gain * fm.edge_on(plan.pose.translation, world)))
     unit[..., 2] *= fc.noise_depth_factor  # Kinect error is largest along the depth axis
-    return bias, unit * sigma[..., None]
+    return unit * sigma[..., None]
 
 
-def _occlusion(config: SimConfig, pose: RigidTransform, walker: Walker, world: np.ndarray, cam_true: np.ndarray,
-               noise: np.ndarray, rep: _Report, rng: np.random.Generator) -> np.ndarray:
-    """Self-occlusion (geometric), in place on ``rep``: per hidden run a joint drifts towards
-    the sensor or snaps onto the other limb's joint (INFERRED, sometimes still TRACKED), or is
-    not given. Returns bool (n, 25): joints not given (hidden that way, or outside the view)."""
+def _occlusion(config: SimConfig, plan: SensorPlan, world: np.ndarray, cam_true: np.ndarray, noise: np.ndarray,
+               rep: _Report, f0: int) -> np.ndarray:
+    """Self-occlusion (geometric), in place on ``rep``: per hidden piece (``plan.pieces``) a
+    joint drifts towards the sensor or snaps onto the other limb's joint (INFERRED, sometimes
+    still TRACKED), or is not given. Returns bool (k, 25): joints not given (hidden that way,
+    or outside the view)."""
     fc = config.faults
-    n = cam_true.shape[0]
+    k = cam_true.shape[0]
+    f1 = f0 + k
     dt = 1.0 / config.rate_hz
-    c = pose.translation
-    r_kind = rng.random(n * N_JOINTS)  # per-run draws, indexed by run number
-    r_scale = rng.uniform(0.0, 1.0, n * N_JOINTS)
-    r_state = rng.random(n * N_JOINTS)
-    r_off = rng.standard_normal((n * N_JOINTS, 3)) * 0.02
     missing = ~in_view(cam_true, config.rig)
     if not fc.occlusion:
         return missing
-    drift_scale, may_snap = fm.occlusion_tables()
-    hidden = fm.hidden_mask(c, world, walker.subject.height_m, fc.occlusion_margin_m,
-                            np.nonzero(drift_scale > 0)[0]) & ~missing
-    col, start, stop = fm.runs(hidden)
-    # long occlusions are several episodes: Kinect re-guesses a hidden joint every so often
-    col, start, stop = fm.split_runs(rng, col, start, stop, fc.occlusion_episode_s * config.rate_hz)
-    m = min(col.size, r_kind.size)
-    col, start, stop = col[:m], start[:m], stop[:m]
-    k = np.arange(m)
-    snap = (r_kind[k] < fc.snap_probability) & may_snap[col]
-    lost = (~snap) & (r_kind[k] > 1.0 - fc.not_tracked_probability)
-    tracked = r_state[k] < fc.inferred_reported_tracked
-    toward = c - world  # towards the sensor: the visible side of the body
+    p = plan.pieces
+    drift_scale, _ = fm.occlusion_tables()
+    toward = plan.pose.translation - world  # towards the sensor: the visible side of the body
     toward[..., 1] = 0.0
     toward /= np.maximum(np.linalg.norm(toward, axis=-1, keepdims=True), 1e-9)
-    toward_cam = toward @ pose.rotation  # world direction -> camera frame (R^T v)
-    for i in range(m):
-        j, a, b = int(col[i]), int(start[i]), int(stop[i])
-        if lost[i]:
-            missing[a:b, j] = True
+    toward_cam = toward @ plan.pose.rotation  # world direction -> camera frame (R^T v)
+    for i in np.flatnonzero((p.start < f1) & (p.stop > f0)).tolist():
+        j, a = int(p.col[i]), int(p.start[i])
+        lo, hi = max(a, f0), min(int(p.stop[i]), f1)
+        r = slice(lo - f0, hi - f0)
+        if p.lost[i]:
+            missing[r, j] = True
             continue
-        if snap[i]:
-            rep.meas[a:b, j] = cam_true[a:b, MIRROR[j]] + noise[a:b, j] + r_off[i]
-            rep.flags[a:b, j] |= F_SNAP
+        if p.snap[i]:
+            rep.meas[r, j] = cam_true[r, MIRROR[j]] + noise[r, j] + p.off[i]
+            rep.flags[r, j] |= F_SNAP
         else:
-            size = r_scale[i] * fc.drift_max_m * drift_scale[j]
-            ramp = 1.0 - np.exp(-(np.arange(b - a) + 1) * dt / fc.drift_tau_s)
-            rep.meas[a:b, j] += (size * ramp)[:, None] * toward_cam[a:b, j]
-            rep.flags[a:b, j] |= F_DRIFT
-        if not tracked[i]:
-            rep.state[a:b, j] = TrackingState.INFERRED
+            size = p.scale[i] * fc.drift_max_m * drift_scale[j]
+            ramp = 1.0 - np.exp(-(np.arange(lo - a, hi - a) + 1) * dt / fc.drift_tau_s)
+            rep.meas[r, j] += (size * ramp)[:, None] * toward_cam[r, j]
+            rep.flags[r, j] |= F_DRIFT
+        if not p.tracked[i]:
+            rep.state[r, j] = TrackingState.INFERRED
     return missing
 
 
-def _spikes(fc: FaultConfig, missing: np.ndarray, cam_true: np.ndarray, rep: _Report,
-            rng: np.random.Generator) -> None:
-    """Gross spikes, in place on ``rep`` (never on a joint not given, ``missing`` bool (n, 25));
-    each lands farther than ``gross_threshold_m`` from the truth ``cam_true`` (n, 25, 3) m."""
-    n = missing.shape[0]
-    spike_draw = rng.random((n, N_JOINTS))
-    spike_dir = rng.standard_normal((n, N_JOINTS, 3))
-    spike_len = rng.uniform(*fc.spike_size_m, (n, N_JOINTS))
-    spike_state = rng.random((n, N_JOINTS))
+def _spikes(fc: FaultConfig, plan: SensorPlan, missing: np.ndarray, cam_true: np.ndarray, rep: _Report) -> None:
+    """Gross spikes, in place on ``rep`` (never on a joint not given, ``missing`` bool (k, 25));
+    each lands farther than ``gross_threshold_m`` from the truth ``cam_true`` (k, 25, 3) m."""
+    k = missing.shape[0]
+    st = plan.streams
+    spike_draw = st.spike_draw.random((k, N_JOINTS))
+    spike_dir = st.spike_dir.standard_normal((k, N_JOINTS, 3))
+    spike_len = st.spike_len.uniform(*fc.spike_size_m, (k, N_JOINTS))
+    spike_state = st.spike_state.random((k, N_JOINTS))
     if not fc.spikes:
         return
     meas, state = rep.meas, rep.state
@@ -230,9 +356,68 @@ def _spikes(fc: FaultConfig, missing: np.ndarray, cam_true: np.ndarray, rep: _Re
     vec[short] += u[short] * (fc.gross_threshold_m + 0.05)
     meas[sp] += vec
     rep.flags[sp] |= F_SPIKE
-    st = state[sp]
-    st[spike_state[sp] >= fc.spike_reported_tracked] = TrackingState.INFERRED
-    state[sp] = st
+    sts = state[sp]
+    sts[spike_state[sp] >= fc.spike_reported_tracked] = TrackingState.INFERRED
+    state[sp] = sts
+
+
+def _hidden_by_passers(fc: FaultConfig, plan: SensorPlan, world: np.ndarray, rep: _Report, f0: int,
+                       f1: int) -> np.ndarray:
+    """A passer-by hides the subject's joints behind them (pure geometry, no draws), in place
+    on ``rep``. ``world`` (k, 25, 3) m: the subject, world frame. Returns bool (k,): frames
+    where the body is mostly covered (Kinect loses it); partly covered joints are not given."""
+    passer_lost = np.zeros(world.shape[0], dtype=bool)
+    for p in plan.passers:
+        lo, hi = max(p.a, f0), min(p.b, f1)
+        if lo >= hi:
+            continue
+        r = slice(lo - f0, hi - f0)
+        hid = fm.hidden_by_other(plan.pose.translation, world[r], p.world[lo - p.a:hi - p.a], p.height_m,
+                                 fc.occlusion_margin_m)
+        # mostly covered: Kinect loses the body; partly: the covered joints are not given
+        gone = hid.mean(axis=1) > 0.5
+        passer_lost[r] = gone
+        hid[gone] = False
+        m_, s_, f_ = rep.meas[r], rep.state[r], rep.flags[r]
+        m_[hid] = np.nan
+        s_[hid] = TrackingState.NOT_TRACKED
+        f_[hid] = F_NT
+    return passer_lost
+
+
+def _relabel(plan: SensorPlan, rep: _Report, f0: int, f1: int) -> _Report:
+    """Leg swaps (side views: the plan's episodes), then whole-body mirroring (sensors behind
+    the subject). Leg swaps are applied in place; returns the relabelled report."""
+    meas, state, flags = rep.meas, rep.state, rep.flags
+    if plan.swap is not None:
+        swap = _mask(plan.swap, f0, f1)
+        meas[swap] = meas[swap][:, LEG_MIRROR]
+        state[swap] = state[swap][:, LEG_MIRROR]
+        flags[swap] = flags[swap][:, LEG_MIRROR]
+        flags[np.ix_(swap, LEG_JOINTS)] |= F_SWAP
+    if plan.mirrored:  # Kinect assumes the body faces it: left/right exchanged all along
+        return _Report(meas[:, MIRROR], state[:, MIRROR], flags[:, MIRROR] | F_MIRROR)
+    return rep
+
+
+def _second_person(passers: list[Passer], f0: int, f1: int) -> _Second:
+    """The passers-by as this sensor reports them in frames [f0, f1) (``plan.passers``)."""
+    k = f1 - f0
+    second = np.full((k, N_JOINTS, 3), np.nan)
+    second_on = np.zeros(k, dtype=bool)
+    second_first = np.zeros(k, dtype=bool)
+    second_id = np.zeros(k, dtype=np.uint64)
+    for p in passers:
+        lo, hi = max(p.a, f0), min(p.b, f1)
+        if lo >= hi:
+            continue
+        vis = p.vis[lo - p.a:hi - p.a]
+        idx = np.arange(lo, hi)[vis] - f0
+        second[idx] = p.cam[lo - p.a:hi - p.a][vis]
+        second_on[idx] = True
+        second_first[idx] = p.first
+        second_id[idx] = p.body_id
+    return _Second(second, second_on, second_first, second_id)
 
 
 def _not_given_and_gross(fc: FaultConfig, missing: np.ndarray, cam_true: np.ndarray, rep: _Report) -> None:
@@ -248,200 +433,6 @@ def _not_given_and_gross(fc: FaultConfig, missing: np.ndarray, cam_true: np.ndar
     small_snap = ((flags & F_SNAP) != 0) & ~gross
     flags[small_snap] = (flags[small_snap] & ~F_SNAP) | F_DRIFT
     flags[gross] |= F_GROSS
-
-
-def _measure(
-    config: SimConfig, place: SensorPlacement, pose: RigidTransform, walker: Walker,
-    true_t_ns: np.ndarray, rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Subject as one sensor reports it, before frame-level faults.
-
-    Returns (reported cam positions (n, 25, 3), state uint8 (n, 25), faults uint16 (n, 25),
-    true cam positions (n, 25, 3) with true labels, true world positions (n, 25, 3)).
-    """
-    fc = config.faults
-    n = true_t_ns.shape[0]
-    world = walker.joints(true_t_ns * 1e-9)
-    inv = pose.inverse()
-    cam_true = inv.apply(world)
-    rep = _Report(cam_true.copy(), np.full((n, N_JOINTS), TrackingState.TRACKED, dtype=np.uint8),
-                  np.zeros((n, N_JOINTS), dtype=np.uint16))
-    bias, noise = _noise(config, pose, world, cam_true, rng)
-    if fc.bias:
-        rep.meas += bias[None]
-    rep.meas += noise
-    missing = _occlusion(config, pose, walker, world, cam_true, noise, rep, rng)
-    _spikes(fc, missing, cam_true, rep, rng)
-    _not_given_and_gross(fc, missing, cam_true, rep)
-    return rep.meas, rep.state, rep.flags, cam_true, world
-
-
-@dataclass(frozen=True, eq=False)
-class _Session:
-    """What every sensor of one simulated session shares.
-
-    Attributes:
-        config: SimConfig; walker: the subject; passers: second-person episodes
-            (``_passers_by``); poses: sensor -> true pose (sensor -> world).
-        truth_t: int64 (n,) ns, the reference's capture instants (the truth frame grid).
-    """
-
-    config: SimConfig
-    walker: Walker
-    passers: list[tuple[int, int, Walker, bool]]
-    poses: dict[str, RigidTransform]
-    truth_t: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class _SensorRun:
-    """One simulated sensor: its raw bodies and info, and its truth per kept raw frame (m frames).
-
-    Attributes:
-        raw: RawBodies; info: SensorInfo (true pose as ``known_pose``).
-        faults: uint16 (m, 25) Fault bits; frame_faults: uint16 (m,) FrameFault bits.
-        true_t: int64 (m,) ns capture instants; host: int64 (m,) ns host timestamps.
-        offset: host clock offset (ns); drift: host clock drift (s/s).
-        sensor_truth: float64 (m, 25, 3) m, true joints (true labels) in the sensor frame.
-        slot: int8 (m,), the subject's body slot, -1 where absent.
-    """
-
-    raw: RawBodies
-    info: SensorInfo
-    faults: np.ndarray
-    frame_faults: np.ndarray
-    true_t: np.ndarray
-    host: np.ndarray
-    offset: int
-    drift: float
-    sensor_truth: np.ndarray
-    slot: np.ndarray
-
-
-def simulate(config: SimConfig | None = None) -> SimResult:
-    """Simulate one session. Deterministic for a given ``config`` (including its seed).
-
-    Raises ParameterError (from the config classes) for impossible parameters.
-    """
-    config = config or SimConfig()
-    rig = config.rig
-    n = config.n_frames
-    period = 1e9 / config.rate_hz
-    ss = np.random.SeedSequence(config.seed)
-    # children: 0 subject, 1 second person, 2.. one per sensor (stable when sensors are added)
-    kids = ss.spawn(2 + len(rig.sensors))
-    walker = make_walker(config.subject, np.random.default_rng(kids[0]), config.duration_s)
-    passers = _passers_by(config, np.random.default_rng(kids[1]))
-    poses = rig_poses(rig)
-    session = _Session(config, walker, passers, poses, np.round(np.arange(n) * period).astype(np.int64))
-    runs = {place.name: _simulate_sensor(session, si, place, np.random.default_rng(kids[2 + si]))
-            for si, place in enumerate(rig.sensors)}
-    # one frame more than the sensors have, so every sensor frame (phase < one period) lies
-    # inside the truth grid and interpolates without extrapolation
-    grid = np.round(np.arange(n + 1) * period).astype(np.int64)
-    truth = Truth(
-        t_ns=grid, world=walker.joints(grid * 1e-9), poses=poses,
-        clock_offset_ns={s: r.offset for s, r in runs.items()}, clock_drift={s: r.drift for s, r in runs.items()},
-        faults={s: r.faults for s, r in runs.items()}, frame_faults={s: r.frame_faults for s, r in runs.items()},
-        true_t_ns={s: r.true_t for s, r in runs.items()}, host_t_ns={s: r.host for s, r in runs.items()},
-        joint_set=KINECT_V2,
-    )
-    return SimResult(raws={s: r.raw for s, r in runs.items()}, infos={s: r.info for s, r in runs.items()},
-                     truth=truth, reference=rig.reference_name,
-                     sensor_truth={s: r.sensor_truth for s, r in runs.items()},
-                     subject_slot={s: r.slot for s, r in runs.items()}, config=config)
-
-
-def _simulate_sensor(session: _Session, si: int, place: SensorPlacement, rng: np.random.Generator) -> _SensorRun:
-    """Steps 1-7 of the module docstring for sensor number ``si`` (its own random stream ``rng``)."""
-    config = session.config
-    fc = config.faults
-    n = config.n_frames
-    period = 1e9 / config.rate_hz
-    s = place.name
-    pose = session.poses[s]
-    phase = 0 if s == config.rig.reference_name else int(rng.integers(0, int(period)))
-    true_t = session.truth_t + phase
-    meas, state, flags, cam_true, world = _measure(config, place, pose, session.walker, true_t, rng)
-    rep = _Report(meas, state, flags)
-    fflags = np.zeros(n, dtype=np.uint16)
-    passer_world = [pw.joints(true_t[a:b] * 1e-9) for a, b, pw, _ in session.passers]
-    passer_lost = _hidden_by_passers(fc, pose, world, session.passers, passer_world, rep)
-    rep, mirrored = _relabel(config, place, pose, world, rep, rng)
-    # -- lost bodies, second person, drops ------------------------------------------------
-    lost_eps = fm.episodes(rng, n, config.rate_hz, fc.body_lost_rate_per_s, fc.body_lost_duration_s)
-    lost = fm.mask_from(lost_eps, n) if fc.body_lost else np.zeros(n, dtype=bool)
-    lost |= passer_lost
-    fflags[lost] |= np.uint16(FrameFault.BODY_LOST)
-    rep.flags[lost] = F_NT | (F_MIRROR if mirrored else np.uint16(0))
-    second = _second_person(config, pose, session.passers, passer_world, rng)
-    fflags[second.on] |= np.uint16(FrameFault.SECOND_PERSON)
-    drop_draw = rng.random(n)
-    keep = ~(drop_draw < fc.drop_rate) if fc.drops else np.ones(n, dtype=bool)
-    kept = np.nonzero(keep)[0]
-    before = np.concatenate([[False], ~keep[:-1]])  # previous frame was dropped
-    dropped_before = np.zeros(n, dtype=bool)
-    # mark the first kept frame after each run of drops
-    run_end = before & keep
-    dropped_before[run_end] = True
-    fflags[dropped_before] |= np.uint16(FrameFault.DROPPED_BEFORE)
-    # -- clocks -------------------------------------------------------------------------
-    offset, drift, jitter = _clock(fc, rng)
-    jit = rng.standard_normal(n) * jitter
-    host = true_t + offset + np.round(drift * true_t + jit).astype(np.int64)
-    host = np.maximum.accumulate(host + np.arange(n)) - np.arange(n)  # strictly increasing
-    device_epoch = int(rng.integers(10**9, 10**12))
-    device = device_epoch + np.round(np.arange(n) * period).astype(np.int64)
-    raw, slot = _bodies(s, host, device, rep, lost, second, kept)
-    info = SensorInfo(sensor=s, model="kinect_v2", serial=f"SIM{si + 1:04d}",
-                      nominal_rate_hz=float(config.rate_hz), joint_set=KINECT_V2,
-                      known_pose=pose, source="simulate")
-    return _SensorRun(raw=raw, info=info, faults=rep.flags[kept], frame_faults=fflags[kept], true_t=true_t[kept],
-                      host=host[kept], offset=offset, drift=drift, sensor_truth=cam_true[kept], slot=slot)
-
-
-def _hidden_by_passers(fc: FaultConfig, pose: RigidTransform, world: np.ndarray,
-                       passers: list[tuple[int, int, Walker, bool]], passer_world: list[np.ndarray],
-                       rep: _Report) -> np.ndarray:
-    """A passer-by hides the subject's joints behind them (pure geometry, no draws), in place
-    on ``rep``. ``world`` (n, 25, 3) m: the subject; ``passer_world``: each episode's passer
-    (its frames, 25, 3) m, world frame. Returns bool (n,): frames where the body is mostly
-    covered (Kinect loses it); partly covered joints are not given."""
-    passer_lost = np.zeros(world.shape[0], dtype=bool)
-    for (a, b, pw, _), pwj in zip(passers, passer_world, strict=True):
-        hid = fm.hidden_by_other(pose.translation, world[a:b], pwj, pw.subject.height_m, fc.occlusion_margin_m)
-        # mostly covered: Kinect loses the body; partly: the covered joints are not given
-        gone = hid.mean(axis=1) > 0.5
-        passer_lost[a:b] = gone
-        hid[gone] = False
-        sub = (slice(a, b),)
-        m_, s_, f_ = rep.meas[sub], rep.state[sub], rep.flags[sub]
-        m_[hid] = np.nan
-        s_[hid] = TrackingState.NOT_TRACKED
-        f_[hid] = F_NT
-    return passer_lost
-
-
-def _relabel(config: SimConfig, place: SensorPlacement, pose: RigidTransform, world: np.ndarray, rep: _Report,
-             rng: np.random.Generator) -> tuple[_Report, bool]:
-    """Leg swaps (side views: episodes at a rate growing with how edge-on the pelvis is seen),
-    then whole-body mirroring (sensors behind the subject). Returns (the relabelled report,
-    mirrored); leg swaps are applied in place."""
-    fc = config.faults
-    n = world.shape[0]
-    meas, state, flags = rep.meas, rep.state, rep.flags
-    edge = float(np.mean(fm.edge_on(pose.translation, world, np.array([J["SpineBase"]]))))
-    swap_eps = fm.episodes(rng, n, config.rate_hz, fc.leg_swap_rate_per_s * edge, fc.leg_swap_duration_s)
-    if fc.leg_swap and edge >= fc.leg_swap_min_edge_on:
-        swap = fm.mask_from(swap_eps, n)
-        meas[swap] = meas[swap][:, LEG_MIRROR]
-        state[swap] = state[swap][:, LEG_MIRROR]
-        flags[swap] = flags[swap][:, LEG_MIRROR]
-        flags[np.ix_(swap, LEG_JOINTS)] |= F_SWAP
-    mirrored = fc.mirror and facing_angle_deg(place) > fc.mirror_min_azimuth_deg
-    if mirrored:  # Kinect assumes the body faces it: left/right exchanged all along
-        return _Report(meas[:, MIRROR], state[:, MIRROR], flags[:, MIRROR] | F_MIRROR), True
-    return rep, False
 
 
 @dataclass(frozen=True, eq=False)
@@ -460,39 +451,18 @@ class _Second:
     ids: np.ndarray
 
 
-def _second_person(config: SimConfig, pose: RigidTransform, passers: list[tuple[int, int, Walker, bool]],
-                   passer_world: list[np.ndarray], rng: np.random.Generator) -> _Second:
-    """The passers-by as this sensor reports them (with noise), where their pelvis is in view."""
-    fc = config.faults
-    n = config.n_frames
-    rig = config.rig
-    second = np.full((n, N_JOINTS, 3), np.nan)
-    second_on = np.zeros(n, dtype=bool)
-    second_first = np.zeros(n, dtype=bool)
-    second_id = np.zeros(n, dtype=np.uint64)
-    for e, ((a, b, _pw, first), pwj) in enumerate(zip(passers, passer_world, strict=True)):
-        cam2 = pose.inverse().apply(pwj)
-        cam2 = cam2 + rng.standard_normal(cam2.shape) * fc.noise_sigma_m * fc.noise
-        vis = in_view(cam2[:, J["SpineBase"]], rig)
-        jv = in_view(cam2, rig)
-        cam2[~jv] = np.nan
-        idx = np.arange(a, b)[vis]
-        second[idx] = cam2[vis]
-        second_on[idx] = True
-        second_first[idx] = first
-        second_id[idx] = KINECT_ID_BASE + 1000 + e
-    return _Second(second, second_on, second_first, second_id)
-
-
 def _bodies(s: str, host: np.ndarray, device: np.ndarray, rep: _Report, lost: np.ndarray, second: _Second,
-            kept: np.ndarray) -> tuple[RawBodies, np.ndarray]:
+            kept: np.ndarray, plan: SensorPlan) -> tuple[RawBodies, np.ndarray]:
     """(RawBodies of the ``kept`` frames, int8 (m,) the subject's slot, -1 where absent):
     the subject (a new tracking id after every lost episode, as the Kinect SDK does) and the
-    second person in up to two body slots. ``host``, ``device``: int64 (n,) ns timestamps."""
-    sub_id = KINECT_ID_BASE + 1 + np.cumsum(np.concatenate([[0], (lost[1:] & ~lost[:-1])]))
+    second person in ``plan.n_slots`` body slots. ``host``, ``device``: int64 (k,) ns timestamps."""
+    carry = plan.carry
+    new_episode = np.concatenate([[lost[0] and not carry.last_lost], (lost[1:] & ~lost[:-1])])
+    sub_id = KINECT_ID_BASE + 1 + carry.n_lost + np.cumsum(new_episode)
+    carry.n_lost, carry.last_lost = int(sub_id[-1] - KINECT_ID_BASE - 1), bool(lost[-1])
     subj_on = ~lost
     counts = (subj_on.astype(np.int16) + second.on.astype(np.int16))[kept]
-    mb = 2 if second.on[kept].any() else 1
+    mb = plan.n_slots
     m = kept.size
     pos = np.full((m, mb, N_JOINTS, 3), np.nan)
     st = np.zeros((m, mb, N_JOINTS), dtype=np.uint8)
