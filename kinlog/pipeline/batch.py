@@ -144,14 +144,14 @@ def run_batch(
 
     if scheduler:
         executor = f"dask:{scheduler}"
-        _run_dask(scheduler, pipeline, jobs, force, rrd, tasks, done)
+        _run_dask(scheduler, pipeline, largest_first(jobs), force, rrd, tasks, done)
     elif n_workers == 1:
         executor = "inline"
         for path, name in jobs:
             done(run_one(pipeline, str(path), name, force, rrd, tasks))
     else:
         executor = f"processes:{n_workers}"
-        _run_local(n_workers, pipeline, jobs, force, rrd, tasks, done)
+        _run_local(n_workers, pipeline, largest_first(jobs), force, rrd, tasks, done)
 
     results.sort(key=lambda r: _natural(r["name"]))
     for r in results:  # paths in messages relative to the archive: summary.json moves with it
@@ -325,6 +325,21 @@ def check_claims(methods: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list
 
 
 # --- executors -----------------------------------------------------------------------------
+
+
+def largest_first(jobs: list[tuple[Path, str]]) -> list[tuple[Path, str]]:
+    """Jobs (session folder, name) in the order to hand them to parallel workers: the largest
+    ``raw.mcap`` first (ties in the given order). A session's time grows with its recording,
+    so the longest sessions start first and the shortest fill the gaps at the end, instead of a
+    long one starting last while the other workers idle (longest processing time first)."""
+
+    def size(job: tuple[Path, str]) -> int:
+        try:
+            return (job[0] / RAW).stat().st_size
+        except OSError:  # vanished or unreadable: the worker reports it; order does not matter
+            return 0
+
+    return sorted(jobs, key=size, reverse=True)
 
 
 def threads_per_worker(n_workers: int, cpus: int | None = None) -> int:
