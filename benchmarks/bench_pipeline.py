@@ -55,8 +55,12 @@ HOUR_TARGET_MB = 1536.0
 
 
 def simulate_session(folder: str, seed: int, duration_s: float) -> float:
-    """Write ``folder/raw.mcap`` (with truth) from the simulator; returns the seconds it took."""
+    """Write ``folder/raw.mcap`` (with truth) from the simulator; returns the seconds it took.
+
+    ``run_simulate`` simulates and writes a long session a time chunk at a time, so the
+    1-hour session's simulation holds a few hundred MB, not the whole session."""
     from kinlog.adapters.simulate.config import SimConfig
+    from kinlog.tasks.simulate import run_simulate
 
     folder_p = Path(folder)
     raw = folder_p / "raw.mcap"
@@ -64,16 +68,7 @@ def simulate_session(folder: str, seed: int, duration_s: float) -> float:
         return 0.0
     folder_p.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    cfg = SimConfig(duration_s=duration_s, rate_hz=RATE_HZ, seed=seed)
-    # the simulator and the raw writer directly (what the simulate adapter writes), no .rrd
-    from kinlog.adapters.simulate import simulate
-    from kinlog.io import McapOut, Provenance, new_session_id
-
-    res = simulate(cfg)
-    with McapOut(raw, Provenance("simulate", new_session_id(f"bench-{seed}-{duration_s}"))) as out:
-        for s, r in res.raws.items():
-            out.write_raw(r, res.infos.get(s))
-        out.write_truth(res.truth)
+    run_simulate(SimConfig(duration_s=duration_s, rate_hz=RATE_HZ, seed=seed), raw)
     return time.perf_counter() - t0
 
 

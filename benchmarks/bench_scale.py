@@ -16,10 +16,20 @@ Cases (issue 18 targets), all measured in one run of this script:
    wall seconds and the child's peak RSS (``VmHWM``), and the stages' own CPU and peak
    RSS in another child. A straight line through the two longest sessions gives the 1-hour
    projection (targets: the report <= 10 s, the whole run <= 60 s and <= 1.5 GB).
+3. ``kinlog run default S/`` (the CLI as a user runs it: rerun logs and report on, imports
+   counted) on 5-sensor sessions of ``--run-minutes`` (default 1, 5, 20 and 60 minutes), each
+   in a fresh interpreter watched by this one (killed above ``--guard-mb``, default 6000 MB):
+   CPU, wall and peak RSS (the child's own ``VmHWM``), then how peak RSS grows per
+   session-minute between the lengths (flat when the stages work in time chunks) and the
+   1-hour row against its targets (<= 60 s wall, <= 1.5 GB). The header prints each stage's
+   ``chunk_s`` where the pipeline has one ("whole session" where it has none), so the same
+   script measures the code before and after the stages were chunked.
 
-    nice -n 10 python benchmarks/bench_scale.py                 # everything (~10 min CPU)
-    nice -n 10 python benchmarks/bench_scale.py --minutes 1 5   # shorter sessions only
-    nice -n 10 python benchmarks/bench_scale.py --no-lengths    # case 1 only
+    nice -n 10 python benchmarks/bench_scale.py                        # everything (the hour too)
+    nice -n 10 python benchmarks/bench_scale.py --only ratios          # case 1 only
+    nice -n 10 python benchmarks/bench_scale.py --only lengths --minutes 1 5
+    nice -n 10 python benchmarks/bench_scale.py --only run --run-minutes 1 5    # not the hour
+    nice -n 10 python benchmarks/bench_scale.py --only run --run-minutes 60     # the hour alone
 
 The simulated sessions are cached under ``benchmarks/results/`` (git-ignored).
 """
@@ -43,12 +53,14 @@ REPO = HERE.parent
 CACHE = HERE / "results"
 
 from _common import table  # noqa: E402 - beside this file (sys.path above)
-from bench_pipeline import clear_outputs, simulate_session  # noqa: E402
+from bench_pipeline import _watch, clear_outputs, simulate_session  # noqa: E402
 
 TARGETS = {"default": 4.0, "paper": 3.0, "default, no rrd, no report": 2.0}
 REPORT_HOUR_TARGET_S = 10.0
 HOUR_TARGET_S = 60.0
 HOUR_TARGET_MB = 1536.0
+FLAT_MB_PER_MIN = 5.0  # peak RSS growing less than this per session-minute counts as flat
+SECTIONS = ("ratios", "lengths", "run")
 
 
 def _clock() -> tuple[float, float]:
@@ -177,6 +189,90 @@ def bench_lengths(minutes: list[float]) -> list[dict]:
     return rows
 
 
+# --- `kinlog run default` against session length ---------------------------------------------
+
+RUN_CHILD = """
+import json, os, sys, time
+c0, w0 = time.process_time(), time.perf_counter()
+out, session = sys.argv[1], sys.argv[2]
+sys.argv = ["kinlog", "run", "default", session, "--force"]
+from kinlog.cli.main import main
+code = 0
+try:
+    main()
+except SystemExit as ex:
+    code = ex.code if isinstance(ex.code, int) else int(ex.code is not None)
+hwm = [int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmHWM:")]
+with open(out, "w") as fh:
+    json.dump({"cpu": time.process_time() - c0, "wall": time.perf_counter() - w0, "code": code,
+               "rss_mb": hwm[0] / 1024 if hwm else float("nan")}, fh)
+sys.exit(code)
+"""
+
+
+def chunk_settings() -> str:
+    """Each stage's ``chunk_s`` in the shipped default pipeline, or "whole session" where the
+    stage has none (the code before the stages were chunked)."""
+    from kinlog.pipeline import load_pipeline
+
+    pl = load_pipeline(REPO / "pipelines" / "default.toml")
+    parts = []
+    for stage in ("clean", "align", "fuse", "report"):
+        value = getattr(getattr(pl, stage, None), "chunk_s", None)
+        parts.append(f"{stage} {value:g} s" if isinstance(value, (int, float)) else f"{stage} whole session")
+    return "chunk_s: " + ", ".join(parts)
+
+
+def run_once(minutes: float, guard_mb: float) -> dict:
+    """``kinlog run default`` on the cached ``minutes``-long session in a watched child."""
+    session = CACHE / f"scale-{minutes:g}min"
+    t_sim = simulate_session(str(session), 7, minutes * 60.0)
+    clear_outputs(session)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run.json"
+        env = dict(os.environ, RERUN_ANALYTICS="false")
+        t0 = time.perf_counter()
+        code, _stdout, stderr, sampled, killed = _watch(
+            [sys.executable, "-c", RUN_CHILD, str(out), str(session)], env, guard_mb)
+        wall = time.perf_counter() - t0
+        res = json.loads(out.read_text()) if out.is_file() else {}
+    row = {"minutes": minutes, "cpu": res.get("cpu", float("nan")), "wall": res.get("wall", wall),
+           "rss_mb": res.get("rss_mb", sampled), "simulated_s": t_sim}
+    if killed or code != 0:
+        why = (f"killed at {sampled:.0f} MB RSS (guard {guard_mb:g} MB)" if killed else
+               f"exit {code}: " + (stderr.strip().splitlines() or ["?"])[-1][:200])
+        row.update(failed=f"{why} after {wall:.0f} s", rss_mb=max(sampled, row["rss_mb"] or 0.0))
+    return row
+
+
+def bench_run(minutes: list[float], guard_mb: float) -> list[dict]:
+    print(f"kinlog run default, 5 sensors, rerun logs and report on; {chunk_settings()}", flush=True)
+    points, rows = [], []
+    for m in minutes:
+        r = run_once(m, guard_mb)
+        note = f"peak RSS {r['rss_mb']:.0f} MB" + (f"; FAILED: {r['failed']}" if "failed" in r else "")
+        if r["simulated_s"]:
+            note += f"; simulated in {r['simulated_s']:.0f} s (cached from now on)"
+        ok = None
+        target = "-"
+        if m == 60.0:
+            target = f"<= {HOUR_TARGET_S:g} s wall, <= {HOUR_TARGET_MB:g} MB"
+            ok = "failed" not in r and r["wall"] <= HOUR_TARGET_S and r["rss_mb"] <= HOUR_TARGET_MB
+        rows.append(_show({"case": f"kinlog run default, {m:g}-minute session", "cpu": r["cpu"], "wall": r["wall"],
+                           "target": target, "ok": ok, "note": note}))
+        if "failed" not in r:
+            points.append(r)
+    for a, b in zip(points, points[1:], strict=False):
+        slope = (b["rss_mb"] - a["rss_mb"]) / (b["minutes"] - a["minutes"])
+        flat = slope < FLAT_MB_PER_MIN
+        rows.append({"case": f"peak RSS growth, {a['minutes']:g} -> {b['minutes']:g} min", "cpu": float("nan"),
+                     "wall": float("nan"), "target": f"< {FLAT_MB_PER_MIN:g} MB/min (flat)",
+                     "ok": flat if a["minutes"] >= 5.0 else None,
+                     "note": f"{slope:.1f} MB per session-minute ({a['rss_mb']:.0f} -> {b['rss_mb']:.0f} MB); "
+                             f"CPU {b['cpu'] / b['minutes']:.1f} s per session-minute at {b['minutes']:g} min"})
+    return rows
+
+
 def _show(row: dict) -> dict:
     """Print one measured row at once (a long run's figures survive an interrupted run)."""
     print(f"{row['case']}: {row['cpu']:.2f} s CPU, {row['wall']:.2f} s wall"
@@ -185,25 +281,42 @@ def _show(row: dict) -> dict:
 
 
 def main(seconds: float = 50.0, repeat: int = 1, minutes: tuple[float, ...] = (1.0, 5.0, 20.0),
-         lengths: bool = True, quick: bool = False) -> list[dict]:
+         lengths: bool = True, quick: bool = False, only: tuple[str, ...] = SECTIONS,
+         run_minutes: tuple[float, ...] = (1.0, 5.0, 20.0, 60.0), guard_mb: float = 6000.0) -> list[dict]:
     os.environ.setdefault("RERUN_ANALYTICS", "false")
     if quick:
         minutes = tuple(m for m in minutes if m <= 5.0)
-    rows = bench_ratios(seconds, repeat)
-    if lengths and minutes:
+        run_minutes = tuple(m for m in run_minutes if m <= 5.0)
+    rows: list[dict] = []
+    if "ratios" in only:
+        rows += bench_ratios(seconds, repeat)
+    if "lengths" in only and lengths and minutes:
         rows += bench_lengths(sorted(minutes))
-    print(table([(r["case"], f"{r['cpu']:.2f} s", f"{r['wall']:.2f} s",
+    if "run" in only and lengths and run_minutes:
+        rows += bench_run(sorted(run_minutes), guard_mb)
+    print(table([(r["case"], _fmt(r["cpu"]), _fmt(r["wall"]),
                   f"{r['ratio']:.2f}x" if "ratio" in r else "-", r["target"],
                   {True: "ok", False: "MISSED", None: "-"}[r["ok"]], r.get("note", "")) for r in rows],
                 ("case", "CPU", "wall", "ratio (CPU)", "target", "result", "note")))
     return [dict(r, bench="scale", seconds=r["cpu"]) for r in rows]
 
 
+def _fmt(x: float) -> str:
+    return "-" if x != x else f"{x:.2f} s"  # NaN: a derived row
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description="kinlog: a run against the bare floor, the report against length")
     ap.add_argument("--seconds", type=float, default=50.0, help="length of the ratio session (default 50 s)")
     ap.add_argument("--repeat", type=int, default=1, help="timed runs of each case (the best CPU is kept)")
-    ap.add_argument("--minutes", type=float, nargs="*", default=[1.0, 5.0, 20.0])
+    ap.add_argument("--minutes", type=float, nargs="*", default=[1.0, 5.0, 20.0],
+                    help="session lengths of the stages/report section")
+    ap.add_argument("--run-minutes", type=float, nargs="*", default=[1.0, 5.0, 20.0, 60.0],
+                    help="session lengths of the `kinlog run default` section (60 = the 1-hour target)")
+    ap.add_argument("--only", action="append", choices=SECTIONS,
+                    help="run only this section (repeatable; default all)")
+    ap.add_argument("--guard-mb", type=float, default=6000.0, help="kill a `kinlog run` child above this RSS")
     ap.add_argument("--no-lengths", action="store_true", help="only the ratios of the 50 s session")
     a = ap.parse_args()
-    main(a.seconds, a.repeat, tuple(a.minutes), not a.no_lengths)
+    main(a.seconds, a.repeat, tuple(a.minutes), not a.no_lengths, only=tuple(a.only or SECTIONS),
+         run_minutes=tuple(a.run_minutes), guard_mb=a.guard_mb)
