@@ -17,6 +17,11 @@ job's load slows one run more than the other). Two CPU-based figures go beside i
 
     python benchmarks/bench_batch.py                   # 8 x 20 s sessions, 1 vs 2 workers
     python benchmarks/bench_batch.py --sessions 4 --seconds 10
+    python benchmarks/bench_batch.py --sessions 20 --seconds 50 --workers 2   # the paper's workload
+
+With one worker count (``--workers 2``) only that run is made: its wall time, CPU and the
+critical path (parent + busiest worker + its share of the start-up), the wall time a quiet
+machine would show; the paper's workload (20 x 50 s, 2 workers) has the target <= 20 s.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ sys.path.insert(0, str(HERE))
 REPO = HERE.parent
 CACHE = HERE / "results"
 SPEEDUP_TARGET = 1.7
+WORKLOAD_TARGET_S = 20.0  # the paper's workload, 20 x 50 s sessions on 2 workers (issue 18)
 
 from _common import table  # noqa: E402
 
@@ -92,25 +98,39 @@ def run(root: Path, workers: int) -> dict:
     return res
 
 
-def main(n: int = 8, seconds: float = 20.0) -> list[dict]:
+def critical_path(r: dict) -> float:
+    """CPU seconds on the busiest worker's path: the parent, that worker's sessions and its
+    share of the workers' start-up (the wall time where CPU is the only cost)."""
+    n_workers = max(len(r["per_worker"]), 1)
+    return r["parent_cpu"] + max(r["per_worker"].values(), default=0.0) + r["startup_cpu"] / n_workers
+
+
+def main(n: int = 8, seconds: float = 20.0, workers: tuple[int, ...] = (1, 2)) -> list[dict]:
     root = archive(n, seconds)
-    one, two = run(root, 1), run(root, 2)
-    overhead = two["total_cpu"] / one["total_cpu"]
-    n_workers = max(len(two["per_worker"]), 1)
-    critical = two["parent_cpu"] + max(two["per_worker"].values()) + two["startup_cpu"] / n_workers
-    projected = one["total_cpu"] / critical
-    ratio = one["wall"] / two["wall"]
+    runs = {w: run(root, w) for w in workers}
     rows = []
-    for w, r in ((1, one), (2, two)):
+    for w, r in runs.items():
         sess = sorted(s["cpu_seconds"] or 0.0 for s in r["sessions"])
         rows.append((f"{w} worker{'s' if w > 1 else ''}", f"{r['wall']:.1f} s", f"{r['parent_cpu']:.1f} s",
                      f"{r['workers_cpu']:.1f} s", f"{r['total_cpu']:.1f} s", f"{sess[len(sess) // 2]:.2f} s",
-                     f"{r['startup_cpu']:.1f} s", f"{r['load'][0]:.1f} -> {r['load'][1]:.1f}",
-                     ", ".join(r["failed"]) or "-"))
+                     f"{r['startup_cpu']:.1f} s", f"{critical_path(r):.1f} s",
+                     f"{r['load'][0]:.1f} -> {r['load'][1]:.1f}", ", ".join(r["failed"]) or "-"))
     print(f"{n} sessions x {seconds:g} s x 5 sensors, default pipeline, rerun logs and report on; "
           f"{os.cpu_count()} CPUs")
     print(table(rows, ("run", "wall", "parent CPU", "workers CPU", "total CPU", "session CPU median",
-                       "worker start-up CPU", "load avg (1 min)", "failed")))
+                       "worker start-up CPU", "critical path CPU", "load avg (1 min)", "failed")))
+    if set(workers) != {1, 2}:
+        target = WORKLOAD_TARGET_S * (n / 20) * (seconds / 50)  # the paper's workload's target, scaled
+        for w, r in runs.items():
+            print(f"{w} workers: wall {r['wall']:.1f} s, critical path {critical_path(r):.1f} s CPU "
+                  f"(target <= {target:g} s wall on 2 cores)")
+        return [{"bench": "batch", "case": f"batch {n} x {seconds:g} s, {w} workers", "seconds": r["wall"],
+                 "critical_path": critical_path(r), "ok": r["wall"] <= target} for w, r in runs.items()]
+    one, two = runs[1], runs[2]
+    overhead = two["total_cpu"] / one["total_cpu"]
+    critical = critical_path(two)
+    projected = one["total_cpu"] / critical
+    ratio = one["wall"] / two["wall"]
     print(f"wall-time speed-up 2 vs 1 workers: {ratio:.2f}x (target >= {SPEEDUP_TARGET:g}x; shared machine, "
           f"see the load)")
     print(f"CPU overhead of 2 workers: {overhead:.2f}x the 1-worker CPU; projected quiet-machine speed-up "
@@ -123,9 +143,10 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description="kinlog batch: 1 vs 2 workers")
     ap.add_argument("--sessions", type=int, default=8)
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to run (default 1 2)")
     ap.add_argument("--child", nargs=2, metavar=("ARCHIVE", "WORKERS"), help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         _child(a.child[0], int(a.child[1]))
     else:
-        main(a.sessions, a.seconds)
+        main(a.sessions, a.seconds, tuple(a.workers))
