@@ -127,3 +127,36 @@ def test_run_simulate_writes_the_same_messages_in_chunks(tmp_path: Path, monkeyp
     assert ta is not None and tb is not None
     np.testing.assert_array_equal(ta.world, tb.world)
     assert ta.poses.keys() == tb.poses.keys() == set(ra)
+
+
+def _rrd_rows(path: Path) -> dict[str, object]:
+    """entity -> its temporal rows (sorted, row ids left out) and its static components."""
+    import json
+
+    from rerun.chunk import RrdReader
+
+    temporal: dict[str, list[str]] = {}
+    static: dict[tuple[str, str], object] = {}
+    for c in RrdReader(path).stream():
+        for row in c.to_record_batch().to_pylist():
+            row.pop("rerun.controls.RowId", None)
+            if c.is_static:
+                static |= {(c.entity_path, k): v for k, v in row.items()}
+            else:
+                temporal.setdefault(c.entity_path, []).append(json.dumps(row, sort_keys=True, default=str))
+    return {"temporal": {k: sorted(v) for k, v in temporal.items()}, "static": static}
+
+
+def test_rrd_written_in_chunks_holds_the_same_rows(tmp_path: Path) -> None:
+    cfg = SimConfig(duration_s=10.0, seed=6)
+    paths = {}
+    for name, chunk_s in (("whole", 0.0), ("chunked", 3.0)):
+        folder = tmp_path / name / "S"  # the same folder name: the recording is named after it
+        run_simulate(cfg, folder / "raw.mcap", rrd_path=folder / "raw.rrd", chunk_s=chunk_s)
+        paths[name] = folder / "raw.rrd"
+    whole, chunked = _rrd_rows(paths["whole"]), _rrd_rows(paths["chunked"])
+    assert whole["temporal"].keys() == chunked["temporal"].keys()
+    assert "/raw/kinect1/joints" in whole["temporal"] and "/truth/world/skeleton" in whole["temporal"]
+    for entity, rows in whole["temporal"].items():
+        assert rows == chunked["temporal"][entity], entity
+    assert whole["static"] == chunked["static"]
