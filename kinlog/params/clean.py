@@ -362,7 +362,9 @@ class CleanParams(Params):
     ``unusable_fraction`` (in (0, 1]): the paper's Table I rule: a joint of a sensor with more
     than this fraction of its reported samples rejected is unusable (all frames invalid, reason
     UNUSABLE_JOINT). ``min_points``: a joint with fewer reported samples than this (or fewer
-    than K) is unusable too.
+    than K) is unusable too. ``chunk_s``: seconds of log time per chunk (0 = the whole session
+    at once); a longer session is cleaned chunk by chunk with bounded memory
+    (``kinlog.stages.clean.chunked``: what is fitted per chunk, what over the session).
     """
 
     _section = "clean"
@@ -379,6 +381,7 @@ class CleanParams(Params):
     unusable_fraction: float = param(1.0 / 3.0, _UNIT)
     unusable: bool = True
     min_points: int = param(10, Interval(int, 1, None))
+    chunk_s: float = param(120.0, Interval(float, 0, None))
 
     @classmethod
     def presets(cls) -> dict[str, Callable[[], CleanParams]]:

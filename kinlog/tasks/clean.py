@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 from pathlib import Path
@@ -13,7 +14,9 @@ from kinlog.errors import InputError, ParameterError
 from kinlog.io import McapOut, Provenance, Recording, codec, input_record, read_calibrations, read_raw, session_id_of
 from kinlog.io.provenance import relative_path
 from kinlog.joints import KINECT_V2, has_joint, joint_name
-from kinlog.stages.clean import CleanParams, CleanResult, clean_session, cross_view_pass
+from kinlog.stages.chunks import Chunk
+from kinlog.stages.clean import CleanParams, clean_session, cross_view_pass
+from kinlog.tasks.clean_chunks import chunk_plan, run_chunks
 from kinlog.types import RawBodies
 
 log = logging.getLogger(__name__)
@@ -42,17 +45,17 @@ def _read_all(rec: Recording) -> dict[str, RawBodies]:
     return out
 
 
-def session_summary(results: dict[str, CleanResult]) -> dict[str, Any]:
-    """The JSON summary of a cleaned session: per sensor the stage summary, plus totals."""
+def session_summary(summaries: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The JSON summary of a cleaned session from each sensor's stage summary, plus totals."""
     totals = {"frames": 0, "reported": 0, "rejected": 0, "leg_swap_frames": 0}
-    for r in results.values():
-        totals["frames"] += r.summary["frames"]
-        totals["leg_swap_frames"] += r.summary["leg_swap_frames"]
-        for d in r.summary["joints"].values():
+    for r in summaries.values():
+        totals["frames"] += r["frames"]
+        totals["leg_swap_frames"] += r["leg_swap_frames"]
+        for d in r["joints"].values():
             totals["reported"] += d["reported"]
             totals["rejected"] += d["rejected"]
-    return {"sensors": {s: r.summary for s, r in results.items()}, "totals": totals,
-            "unusable": {s: r.summary["unusable"] for s, r in results.items()}}
+    return {"sensors": dict(summaries), "totals": totals,
+            "unusable": {s: r["unusable"] for s, r in summaries.items()}}
 
 
 def _cross_view_calibrations(aligned_path: str | Path, session_id: str, sensors: list[str]) -> dict[str, Any]:
@@ -91,38 +94,25 @@ def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | 
     rec = Recording(raw_path)
     prov_in = rec.provenance
     session_id = session_id_of(prov_in, rec.path)
+    names = rec.sensors("body")
+    live = [s for s in names if rec.channels[codec.raw_topic(s)].count > 0]
+    chunks = chunk_plan(rec, live, params) if live else []
+    if len(chunks) > 1:
+        return _run_chunked(rec, names, live, chunks, params, out_path, rrd_path=rrd_path, pipeline=pipeline,
+                            viz_joint=viz_joint, cross_view_path=cross_view_path, session_id=session_id)
     raws = _read_all(rec)
     if rrd_path is not None:
-        for r in raws.values():
-            if not has_joint(r.joint_set, viz_joint):
-                msg = (f"--joint {viz_joint!r}: not a joint of {r.joint_set.name} ({rec.path}, {r.sensor}); "
-                       f"name it as the joint set does ({', '.join(r.joint_set.joints[:3])}, ...) or "
-                       "joint-set-neutrally (knee_left, pelvis)")
-                raise ParameterError(msg)
-        if raws:
-            viz_joint = joint_name(next(iter(raws.values())).joint_set, viz_joint)
-    cals = None
-    if cross_view_path is not None:
-        if not params.cross_view.enabled:
-            raise ParameterError(f"--cross-view {cross_view_path}: clean.cross_view.enabled is false in these "
-                                 "parameters (the paper configuration has no cross-view pass)")
-        cals = _cross_view_calibrations(cross_view_path, session_id, [s for s, r in raws.items() if r.n_frames])
+        viz_joint = _viz_joint(rec, raws, viz_joint)
+    cals = _cals(cross_view_path, params, session_id, [s for s, r in raws.items() if r.n_frames])
     results = clean_session(raws, params)
     if cals is not None:
         # sensors without frames take no part (nothing to judge, nothing to resample)
-        live = {s: r for s, r in results.items() if r.skeletons.n_frames}
-        updated, _info = cross_view_pass(live, cals, params.cross_view)
+        seen = {s: r for s, r in results.items() if r.skeletons.n_frames}
+        updated, _info = cross_view_pass(seen, cals, params.cross_view)
         results = {s: updated.get(s, r) for s, r in results.items()}
-    summary = session_summary(results)
-    if cals is not None and cross_view_path is not None:
-        summary["cross_view"] = {"calibrations": relative_path(cross_view_path, Path(out_path).parent),
-                                 "calls": sum(r.summary["cross_view"]["calls"] for r in results.values()
-                                              if "cross_view" in r.summary)}
-    inputs = [input_record(raw_path, prov_in.stage if prov_in else "")]
-    if cross_view_path is not None:
-        inputs.append(input_record(cross_view_path, "align"))
-    prov = Provenance(stage="clean", session_id=session_id, params=dataclasses.asdict(params), pipeline=pipeline,
-                      inputs=tuple(inputs))
+    summary = session_summary({s: r.summary for s, r in results.items()})
+    _cross_view_summary(summary, cross_view_path, out_path)
+    prov = _provenance(raw_path, prov_in, cross_view_path, session_id, params, pipeline)
     with McapOut(out_path, prov) as out:
         for res in results.values():
             if res.skeletons.n_frames:
@@ -133,4 +123,76 @@ def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | 
         from kinlog.viz.session import session_info
 
         write_clean_rrd(rrd_path, session_id, results, viz_joint, session_info(out_path, pipeline=pipeline))
+    return summary
+
+
+def _viz_joint(rec: Recording, raws: dict[str, RawBodies], viz_joint: str) -> str:
+    """``viz_joint`` in the recording's joint set's spelling; ParameterError when not one of its joints."""
+    for r in raws.values():
+        if not has_joint(r.joint_set, viz_joint):
+            msg = (f"--joint {viz_joint!r}: not a joint of {r.joint_set.name} ({rec.path}, {r.sensor}); "
+                   f"name it as the joint set does ({', '.join(r.joint_set.joints[:3])}, ...) or "
+                   "joint-set-neutrally (knee_left, pelvis)")
+            raise ParameterError(msg)
+    return joint_name(next(iter(raws.values())).joint_set, viz_joint) if raws else viz_joint
+
+
+def _cals(cross_view_path: str | Path | None, params: CleanParams, session_id: str,
+          live: list[str]) -> dict[str, Any] | None:
+    """The first-pass calibrations for the cross-view pass (None without ``cross_view_path``)."""
+    if cross_view_path is None:
+        return None
+    if not params.cross_view.enabled:
+        raise ParameterError(f"--cross-view {cross_view_path}: clean.cross_view.enabled is false in these "
+                             "parameters (the paper configuration has no cross-view pass)")
+    return _cross_view_calibrations(cross_view_path, session_id, live)
+
+
+def _cross_view_summary(summary: dict[str, Any], cross_view_path: str | Path | None, out_path: str | Path) -> None:
+    """Add the session's ``cross_view`` entry (in place) when the pass ran."""
+    if cross_view_path is not None:
+        summary["cross_view"] = {"calibrations": relative_path(cross_view_path, Path(out_path).parent),
+                                 "calls": sum(r["cross_view"]["calls"] for r in summary["sensors"].values()
+                                              if "cross_view" in r)}
+
+
+def _provenance(raw_path: str | Path, prov_in: Provenance | None, cross_view_path: str | Path | None,
+                session_id: str, params: CleanParams, pipeline: str) -> Provenance:
+    inputs = [input_record(raw_path, prov_in.stage if prov_in else "")]
+    if cross_view_path is not None:
+        inputs.append(input_record(cross_view_path, "align"))
+    return Provenance(stage="clean", session_id=session_id, params=dataclasses.asdict(params), pipeline=pipeline,
+                      inputs=tuple(inputs))
+
+
+def _run_chunked(rec: Recording, names: list[str], live: list[str], chunks: list[Chunk], params: CleanParams,
+                 out_path: str | Path, *, rrd_path: str | Path | None, pipeline: str, viz_joint: str,
+                 cross_view_path: str | Path | None, session_id: str) -> dict[str, Any]:
+    """``run_clean`` of a session longer than one chunk (``kinlog.tasks.clean_chunks``)."""
+    first = read_raw(rec, live, window=(chunks[0].start_ns, chunks[0].start_ns + 1_000_000_000))
+    first = {s: r for s, r in first.items() if r.n_frames}
+    if rrd_path is not None:
+        viz_joint = _viz_joint(rec, first, viz_joint)
+    cals = _cals(cross_view_path, params, session_id, live)
+    empty = {}
+    for s in names:
+        if s not in live:
+            log.warning("%s: %s has no frames; all its joints are unusable", rec.path, s)
+            empty[s] = _empty_raw(s)
+    prov = _provenance(rec.path, rec.provenance, cross_view_path, session_id, params, pipeline)
+    with contextlib.ExitStack() as stack:
+        rrd = None
+        if rrd_path is not None:
+            from kinlog.viz.clean import CleanRrd
+            from kinlog.viz.session import session_info
+
+            info = dataclasses.replace(session_info(rec.path, pipeline=pipeline), session_id=session_id,
+                                       name=Path(out_path).resolve().parent.name or Path(out_path).stem)
+            js = next(iter(first.values())).joint_set if first else None
+            rrd = stack.enter_context(CleanRrd(rrd_path, session_id, names, js, viz_joint, info))
+        out = stack.enter_context(McapOut(out_path, prov))
+        summaries = run_chunks(rec, names, empty, params, chunks, cals, out, rrd)
+        summary = session_summary(summaries)
+        _cross_view_summary(summary, cross_view_path, out_path)
+        out.add_summary("clean", summary)
     return summary

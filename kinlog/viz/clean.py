@@ -18,11 +18,13 @@ session layout of ``kinlog view`` is not overridden by it.
 from __future__ import annotations
 
 from pathlib import Path
+from types import TracebackType
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from kinlog.joints import JointSet
 from kinlog.stages.clean import CleanResult
 from kinlog.types import Reason
 from kinlog.viz.blueprint import CAMERA_EYE
@@ -62,16 +64,30 @@ def _fig5a(out: RrdOut, sensor: str, res: CleanResult, joint: str) -> None:
                 colors=[(120, 120, 120, 255)], fill_mode=rr.components.FillMode.MajorWireframe, line_radii=0.001))
 
 
-def write_clean_rrd(path: str | Path, session_id: str, results: dict[str, CleanResult], joint: str = "KneeLeft",
-                    session: SessionInfo | None = None) -> None:
-    """Write ``clean.rrd`` for one session (see module doc). ``results`` from ``clean_session``."""
-    with RrdOut(path, session_id, "clean", session) as out:
-        names = list(results)
-        if names:
-            out.log_topology(results[names[0]].skeletons.joint_set, names, roots=["/clean", "/raw"])
+class CleanRrd:
+    """``clean.rrd`` written chunk by chunk (a context manager): the topology and view
+    coordinates first, then :meth:`log_chunk` per chunk of results (time series append), the
+    Fig. 5a of the first chunk (static), the blueprint at the end. ``joint_set``: the session's."""
+
+    def __init__(self, path: str | Path, session_id: str, names: list[str], joint_set: JointSet | None,
+                 joint: str = "KneeLeft", session: SessionInfo | None = None) -> None:
+        self.out = RrdOut(path, session_id, "clean", session)
+        self.names, self.joint_set, self.joint = names, joint_set, joint
+        self._fig5a_done = False
+
+    def __enter__(self) -> CleanRrd:
+        out = self.out.__enter__()
+        if self.names and self.joint_set is not None:
+            out.log_topology(self.joint_set, self.names, roots=["/clean", "/raw"])
         out.log_view_coordinates("/raw", rr.ViewCoordinates.LUF)
         out.log_view_coordinates("/clean", rr.ViewCoordinates.LUF)
-        for i, s in enumerate(names):
+        return self
+
+    def log_chunk(self, results: dict[str, CleanResult]) -> None:
+        """One chunk's results (sensor -> CleanResult, in the session's sensor order)."""
+        out = self.out
+        for s in results:
+            i = self.names.index(s)
             res = results[s]
             sk = res.skeletons
             cid = out.sensor_class(s, i)
@@ -83,9 +99,24 @@ def write_clean_rrd(path: str | Path, session_id: str, results: dict[str, CleanR
             out.send_rejected(out.entity(s, "rejected"), sk.t_ns, raw, _raw_order(res, sk.reason))
             rej = ((sk.reason != Reason.OK) & (sk.reason != Reason.MISSING)).sum(axis=1).astype(np.float64)
             out.send_scalars(out.entity("rejected_per_frame", s), sk.t_ns, rej, color=sensor_color(cid), name=s)
-            _fig5a(out, s, res, joint)
-        out.rec.send_blueprint(stage_blueprint(joint, names[0] if names else ""), make_active=False,
-                               make_default=True)
+            if not self._fig5a_done:
+                _fig5a(out, s, res, self.joint)
+        self._fig5a_done = True
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> bool:
+        if et is None:
+            self.out.rec.send_blueprint(stage_blueprint(self.joint, self.names[0] if self.names else ""),
+                                        make_active=False, make_default=True)
+        return self.out.__exit__(et, ev, tb)
+
+
+def write_clean_rrd(path: str | Path, session_id: str, results: dict[str, CleanResult], joint: str = "KneeLeft",
+                    session: SessionInfo | None = None) -> None:
+    """Write ``clean.rrd`` for one session (see module doc). ``results`` from ``clean_session``."""
+    names = list(results)
+    js = results[names[0]].skeletons.joint_set if names else None
+    with CleanRrd(path, session_id, names, js, joint, session) as out:
+        out.log_chunk(results)
 
 
 def stage_blueprint(joint: str = "KneeLeft", fig5a_sensor: str = "") -> rrb.Blueprint:
