@@ -119,14 +119,14 @@ def second_pass(chunks: list[Chunk], spill: Spill, tallies: dict[str, Tally], pa
         parts = [loaded[i] for i in sorted(loaded) if abs(i - ch.index) <= 1]
         window = {s: concat([p[s] for p in parts], lo, hi) for s in loaded[ch.index]}
         live = {s: r for s, r in window.items() if r.skeletons.n_frames}
-        updated, _info = cross_view_pass(live, cals, params.cross_view) if live else ({}, {})
+        updated, info = cross_view_pass(live, cals, params.cross_view) if live else ({}, {})
         out = {}
         for s, r in window.items():
             u = updated.get(s, r)
-            core = dataclasses.replace(core_of(u, ch.core_slice(u.skeletons.t_ns)),
-                                       clusters=loaded[ch.index][s].clusters)
+            sl = ch.core_slice(u.skeletons.t_ns)
+            core = dataclasses.replace(core_of(u, sl), clusters=loaded[ch.index][s].clusters)
             if s in updated:
-                tallies[s].add_cross_view(core, u.summary)
+                tallies[s].add_cross_view(core, info[s].rule[sl], u)
             out[s] = core
         yield out
 

@@ -59,7 +59,7 @@ class Tally:
 
     Attributes:
         counts: int64 (n_joints, N_CODES), samples per joint and Reason code (before the Table
-            I rule; CROSS_VIEW calls added by :meth:`add_cross_view`).
+            I rule and the cross-view pass); cv_counts: int64 (n_joints,), CROSS_VIEW calls.
         frames, leg_swap_frames, phase_reinstated, phase_mirror_samples, phase_mirror_calls:
             session totals of the per-chunk summaries.
         subjects: the chosen body per chunk (the per-chunk summary's ``subject``).
@@ -78,47 +78,55 @@ class Tally:
     k: dict[str, int] | None = None
     warnings: list[str] = field(default_factory=list)
     cross_view: dict[str, Any] | None = None
+    cv_counts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @classmethod
     def empty(cls, sensor: str, joints: tuple[str, ...]) -> Tally:
-        return cls(sensor, joints, np.zeros((len(joints), N_CODES), dtype=np.int64))
+        return cls(sensor, joints, np.zeros((len(joints), N_CODES), dtype=np.int64),
+                   cv_counts=np.zeros(len(joints), dtype=np.int64))
 
     def add(self, core: CleanResult, window: CleanResult) -> None:
-        """Count one chunk: ``core`` its core's frames, ``window`` the whole window's result
-        (its summary: the leg swaps, reinstatements and subject are counted over the core only
-        where the core's arrays say so; the rest is the window's, as an approximation)."""
+        """Count one chunk: ``core`` its core's frames, ``window`` the whole window's result.
+        Reason counts and leg swaps are the core's exactly; the phase counts of the window's
+        summary (not kept per frame) are scaled by the core's share of the window's frames."""
         sk = core.skeletons
         for j in range(len(self.joints)):
             self.counts[j] += np.bincount(sk.reason[:, j], minlength=N_CODES)[:N_CODES]
         self.frames += sk.n_frames
         self.leg_swap_frames += int(((sk.correction & 2) != 0).sum())  # Correction.LEG_SWAP
         s = window.summary
-        self.phase_reinstated += int(s.get("phase_reinstated", 0))
-        self.phase_mirror_samples += int(s.get("phase_mirror_samples", 0))
-        self.phase_mirror_calls += int(s.get("phase_mirror_calls", 0))
+        share = sk.n_frames / max(window.skeletons.n_frames, 1)
+        self.phase_reinstated += round(share * int(s.get("phase_reinstated", 0)))
+        self.phase_mirror_samples += round(share * int(s.get("phase_mirror_samples", 0)))
+        self.phase_mirror_calls += round(share * int(s.get("phase_mirror_calls", 0)))
         self.subjects.append(s.get("subject", {}))
         if self.k is None and s.get("k"):
             self.k = dict(s["k"])
         self.warnings += [w for w in s.get("warnings", []) if w not in self.warnings]
 
-    def add_cross_view(self, core: CleanResult, window_summary: dict[str, Any]) -> None:
-        """Count one chunk's CROSS_VIEW calls (core frames) and merge its ``cross_view`` summary."""
+    def add_cross_view(self, core: CleanResult, rule: np.ndarray, window: CleanResult) -> None:
+        """Count one chunk's CROSS_VIEW calls and deciding rules (``rule``: int8 (n_core,
+        n_joints), ``CrossViewInfo.rule`` of the core's frames) and merge the window's
+        ``cross_view`` summary (thresholds; leg swaps scaled by the core's share)."""
+        from kinlog.stages.clean.two_others import Rule
+
         f = core.skeletons.reason == Reason.CROSS_VIEW
-        self.counts[:, int(Reason.CROSS_VIEW)] += f.sum(axis=0)
-        cv = window_summary.get("cross_view", {})
-        calls = int(f.sum())
+        self.cv_counts += f.sum(axis=0)
+        cv = window.summary.get("cross_view", {})
         if self.cross_view is None:
             self.cross_view = {"calls": 0, "leg_swap_frames": 0, "threshold_mm": dict(cv.get("threshold_mm", {})),
                                "not_judged": list(cv.get("not_judged", [])),
-                               "rules": {k: {"decided": 0, "calls": 0} for k in cv.get("rules", {})}}
-        self.cross_view["calls"] += calls
-        self.cross_view["leg_swap_frames"] += int(cv.get("leg_swap_frames", 0))
+                               "rules": {rl.name.lower(): {"decided": 0, "calls": 0} for rl in Rule if rl != Rule.NONE}}
+        share = core.skeletons.n_frames / max(window.skeletons.n_frames, 1)
+        self.cross_view["calls"] += int(f.sum())
+        self.cross_view["leg_swap_frames"] += round(share * int(cv.get("leg_swap_frames", 0)))
         judged_now = set(self.joints) - set(cv.get("not_judged", []))
         self.cross_view["not_judged"] = [j for j in self.cross_view["not_judged"] if j not in judged_now]
-        for k, v in cv.get("rules", {}).items():
-            d = self.cross_view["rules"].setdefault(k, {"decided": 0, "calls": 0})
-            d["decided"] += int(v.get("decided", 0))
-            d["calls"] += int(v.get("calls", 0))
+        for rl in Rule:
+            if rl != Rule.NONE:
+                d = self.cross_view["rules"][rl.name.lower()]
+                d["decided"] += int((rule == rl).sum())
+                d["calls"] += int((f & (rule == rl)).sum())
 
     def unusable(self, params: CleanParams) -> np.ndarray:
         """bool (n_joints,): the Table I rule over the session's counts (as ``_finish`` applies
@@ -128,8 +136,7 @@ class Tally:
             return np.zeros(nj, dtype=bool)
         if self.frames == 0:
             return np.ones(nj, dtype=bool)
-        c = self.counts.copy()
-        c[:, int(Reason.CROSS_VIEW)] = 0
+        c = self.counts
         n_rep = c.sum(axis=1) - c[:, int(Reason.MISSING)]
         rejected = n_rep - c[:, int(Reason.OK)]
         min_pts = max(params.min_points, params.kmeans.k if params.kmeans.enabled else 1)
@@ -143,6 +150,9 @@ class Tally:
             d = {REASON_NAMES[i]: int(c[i]) for i in range(N_CODES) if c[i] and i in REASON_NAMES}
             d["rejected"] = int(c.sum() - c[Reason.OK] - c[Reason.MISSING])
             d["reported"] = int(c.sum() - c[Reason.MISSING])
+            if self.cv_counts[j]:  # as cross_view_pass counts them: rejected, not re-reported
+                d["cross_view"] = int(self.cv_counts[j])
+                d["rejected"] += int(self.cv_counts[j])
             out[name] = d
         return out
 
