@@ -13,9 +13,9 @@ import numpy as np
 from kinlog.errors import InputError, ParameterError
 from kinlog.io import McapOut, Provenance, Recording, codec, input_record, read_calibrations, read_raw, session_id_of
 from kinlog.io.provenance import relative_path
-from kinlog.joints import KINECT_V2, has_joint, joint_name
+from kinlog.joints import KINECT_V2, JointSet, has_joint, joint_name
 from kinlog.stages.chunks import Chunk
-from kinlog.stages.clean import CleanParams, clean_session, cross_view_pass
+from kinlog.stages.clean import CleanParams, CleanResult, clean_session, cross_view_pass
 from kinlog.tasks.clean_chunks import chunk_plan, run_chunks
 from kinlog.types import RawBodies
 
@@ -100,15 +100,25 @@ def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | 
     if len(chunks) > 1:
         return _run_chunked(rec, names, live, chunks, params, out_path, rrd_path=rrd_path, pipeline=pipeline,
                             viz_joint=viz_joint, cross_view_path=cross_view_path, session_id=session_id)
-    raws = _read_all(rec)
+    key = _pass_key(rec.path, params)
+    cached = _FIRST_PASS.pop(key, None) if cross_view_path is not None else None
+    if cached is None:
+        raws = _read_all(rec)
+        joint_sets = {s: r.joint_set for s, r in raws.items()}
+        seen = [s for s, r in raws.items() if r.n_frames]
+    else:
+        joint_sets = {s: r.skeletons.joint_set for s, r in cached.items()}
+        seen = [s for s, r in cached.items() if r.skeletons.n_frames]
     if rrd_path is not None:
-        viz_joint = _viz_joint(rec, raws, viz_joint)
-    cals = _cals(cross_view_path, params, session_id, [s for s, r in raws.items() if r.n_frames])
-    results = clean_session(raws, params)
+        viz_joint = _viz_joint(rec, joint_sets, viz_joint)
+    cals = _cals(cross_view_path, params, session_id, seen)
+    results = cached if cached is not None else clean_session(raws, params)
+    _FIRST_PASS.clear()
+    if cross_view_path is None and params.cross_view.enabled:
+        _FIRST_PASS[key] = results  # the two-pass clean's second run (same raw, same params) reuses it
     if cals is not None:
         # sensors without frames take no part (nothing to judge, nothing to resample)
-        seen = {s: r for s, r in results.items() if r.skeletons.n_frames}
-        updated, _info = cross_view_pass(seen, cals, params.cross_view)
+        updated, _info = cross_view_pass({s: results[s] for s in seen}, cals, params.cross_view)
         results = {s: updated.get(s, r) for s, r in results.items()}
     summary = session_summary({s: r.summary for s, r in results.items()})
     _cross_view_summary(summary, cross_view_path, out_path)
@@ -126,15 +136,30 @@ def run_clean(raw_path: str | Path, out_path: str | Path, params: CleanParams | 
     return summary
 
 
-def _viz_joint(rec: Recording, raws: dict[str, RawBodies], viz_joint: str) -> str:
+def _viz_joint(rec: Recording, joint_sets: dict[str, JointSet], viz_joint: str) -> str:
     """``viz_joint`` in the recording's joint set's spelling; ParameterError when not one of its joints."""
-    for r in raws.values():
-        if not has_joint(r.joint_set, viz_joint):
-            msg = (f"--joint {viz_joint!r}: not a joint of {r.joint_set.name} ({rec.path}, {r.sensor}); "
-                   f"name it as the joint set does ({', '.join(r.joint_set.joints[:3])}, ...) or "
+    for sensor, js in joint_sets.items():
+        if not has_joint(js, viz_joint):
+            msg = (f"--joint {viz_joint!r}: not a joint of {js.name} ({rec.path}, {sensor}); "
+                   f"name it as the joint set does ({', '.join(js.joints[:3])}, ...) or "
                    "joint-set-neutrally (knee_left, pelvis)")
             raise ParameterError(msg)
-    return joint_name(next(iter(raws.values())).joint_set, viz_joint) if raws else viz_joint
+    return joint_name(next(iter(joint_sets.values())), viz_joint) if joint_sets else viz_joint
+
+
+# The last whole-session per-sensor pass of this process, keyed by _pass_key: the two-pass
+# clean (clean.pass1, align.pass1, clean --cross-view) runs the same per-sensor pass on the same
+# raw file twice; the second run takes it from here instead (one entry: a session no longer
+# than one chunk, so its size is bounded; taken out when used).
+_FIRST_PASS: dict[tuple[Any, ...], dict[str, CleanResult]] = {}
+
+
+def _pass_key(raw_path: Path, params: CleanParams) -> tuple[Any, ...]:
+    """What the per-sensor pass depends on: the raw file (identity and modification) and every
+    parameter but the cross-view pass's."""
+    st = raw_path.stat()
+    rest = tuple((f.name, repr(getattr(params, f.name))) for f in dataclasses.fields(params) if f.name != "cross_view")
+    return (str(raw_path.resolve()), st.st_ino, st.st_size, st.st_mtime_ns, rest)
 
 
 def _cals(cross_view_path: str | Path | None, params: CleanParams, session_id: str,
@@ -172,7 +197,7 @@ def _run_chunked(rec: Recording, names: list[str], live: list[str], chunks: list
     first = read_raw(rec, live, window=(chunks[0].start_ns, chunks[0].start_ns + 1_000_000_000))
     first = {s: r for s, r in first.items() if r.n_frames}
     if rrd_path is not None:
-        viz_joint = _viz_joint(rec, first, viz_joint)
+        viz_joint = _viz_joint(rec, {s: r.joint_set for s, r in first.items()}, viz_joint)
     cals = _cals(cross_view_path, params, session_id, live)
     empty = {}
     for s in names:
