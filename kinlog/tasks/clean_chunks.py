@@ -81,8 +81,10 @@ def _window_raws(rec: Recording, names: list[str], empty: dict[str, RawBodies],
 
 
 def first_pass(rec: Recording, names: list[str], empty: dict[str, RawBodies], params: CleanParams,
-               chunks: list[Chunk], spill: Spill) -> dict[str, Tally]:
-    """Clean every chunk's window, spill its core, count it; the sensors' tallies."""
+               chunks: list[Chunk], spill: Spill, *, views: bool) -> dict[str, Tally]:
+    """Clean every chunk's window, spill its core, count it; the sensors' tallies. ``views``:
+    keep what only the .rrd shows (the raw positions; the judged ones of the first chunk, for
+    its Fig. 5a), else spill without them."""
     wp = window_params(params)
     tallies: dict[str, Tally] = {}
     for ch in chunks:
@@ -92,7 +94,8 @@ def first_pass(rec: Recording, names: list[str], empty: dict[str, RawBodies], pa
         for s, res in results.items():
             core = core_of(res, ch.core_slice(res.skeletons.t_ns))
             tallies.setdefault(s, Tally.empty(s, tuple(res.skeletons.joint_set.joints))).add(core, res)
-            cores[s] = core
+            cores[s] = dataclasses.replace(core, raw_positions=core.raw_positions if views else None,
+                                           input_positions=core.input_positions if views and ch.index == 0 else None)
         spill.put(ch.index, cores)
         del raws, results
     return tallies
@@ -138,7 +141,7 @@ def run_chunks(rec: Recording, names: list[str], empty: dict[str, RawBodies], pa
     ``viz.clean.ChunkedCleanRrd``) before the next is made. Returns sensor -> summary."""
     spill = Spill(Path(out.path).parent)
     try:
-        tallies = first_pass(rec, names, empty, params, chunks, spill)
+        tallies = first_pass(rec, names, empty, params, chunks, spill, views=rrd is not None)
         for cores in second_pass(chunks, spill, tallies, params, cals):
             for res in cores.values():
                 if res.skeletons.n_frames:
