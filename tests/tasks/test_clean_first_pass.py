@@ -25,6 +25,20 @@ def two_pass(tmp_path: Path) -> Path:
     return tmp_path
 
 
+@pytest.fixture
+def calls(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """One entry per clean_session call the task makes."""
+    seen: list[int] = []
+    real = task.clean_session
+
+    def counting(*a, **k):  # type: ignore[no-untyped-def]
+        seen.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(task, "clean_session", counting)
+    return seen
+
+
 def _equal(a: Path, b: Path) -> None:
     x, y = read_skeletons(a, "clean"), read_skeletons(b, "clean")
     for s in x:
@@ -33,18 +47,11 @@ def _equal(a: Path, b: Path) -> None:
         np.testing.assert_array_equal(x[s].positions, y[s].positions)
 
 
-def test_second_run_reuses_the_first_pass_and_matches_a_fresh_one(two_pass: Path,
-                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_second_run_reuses_the_first_pass_and_matches_a_fresh_one(two_pass: Path, calls: list[int]) -> None:
     d = two_pass
-    run_clean(d / "raw.mcap", d / "first.mcap", CleanParams())  # fills the cache (align's run emptied nothing)
-    calls = []
-    real = task.clean_session
-
-    def counting(*a, **k):  # type: ignore[no-untyped-def]
-        calls.append(1)
-        return real(*a, **k)
-
-    monkeypatch.setattr(task, "clean_session", counting)
+    run_clean(d / "raw.mcap", d / "first.mcap", CleanParams())  # fills the cache
+    assert len(task._FIRST_PASS) == 1 and calls == [1]
+    calls.clear()
     s1 = run_clean(d / "raw.mcap", d / "cached.mcap", CleanParams(), cross_view_path=d / "aligned.pass1.mcap")
     assert calls == []  # taken from the first run
     s2 = run_clean(d / "raw.mcap", d / "fresh.mcap", CleanParams(), cross_view_path=d / "aligned.pass1.mcap")
@@ -53,16 +60,8 @@ def test_second_run_reuses_the_first_pass_and_matches_a_fresh_one(two_pass: Path
     assert s1 == s2
 
 
-def test_other_parameters_or_another_file_do_not_take_it(two_pass: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_other_parameters_or_another_file_do_not_take_it(two_pass: Path, calls: list[int]) -> None:
     d = two_pass
-    calls = []
-    real = task.clean_session
-
-    def counting(*a, **k):  # type: ignore[no-untyped-def]
-        calls.append(1)
-        return real(*a, **k)
-
-    monkeypatch.setattr(task, "clean_session", counting)
     run_clean(d / "raw.mcap", d / "a.mcap", CleanParams())
     other = dataclasses.replace(CleanParams(), unusable_fraction=0.5)
     run_clean(d / "raw.mcap", d / "b.mcap", other, cross_view_path=d / "aligned.pass1.mcap")
