@@ -6,7 +6,8 @@ core's frames in a spill file (a temporary directory beside the output, removed 
 and count them. Then the session's unusable joints from the counts. Pass 2, chunk by chunk:
 load the core (and, for the cross-view pass, the neighbouring cores' frames within its
 overlap), apply the unusable joints, run the cross-view pass, write the core to clean.mcap
-and clean.rrd. At most three chunks' results are in memory at once.
+and clean.rrd. In memory: the cores the cross-view window touches (three while the overlap
+is shorter than a chunk), one without the pass.
 """
 
 from __future__ import annotations
@@ -110,17 +111,19 @@ def second_pass(chunks: list[Chunk], spill: Spill, tallies: dict[str, Tally], pa
     ov = int(round(cross_view_overlap_s(cals, span_s) * 1e9)) if cals is not None else 0
     loaded: dict[int, dict[str, CleanResult]] = {}
     for ch in chunks:
-        for i in [k for k in loaded if k < ch.index - 1]:
+        lo, hi = ch.start_ns - ov, ch.stop_ns + ov
+        # the cores the window [lo, hi) touches (just this one without the cross-view pass)
+        need = [c.index for c in chunks if c.index == ch.index or (cals is not None and c.stop_ns > lo
+                                                                      and c.start_ns < hi)]
+        for i in [k for k in loaded if k not in need]:
             del loaded[i]
-        for i in range(max(0, ch.index - 1), min(len(chunks), ch.index + 2) if cals is not None else ch.index + 1):
+        for i in need:
             if i not in loaded:
                 loaded[i] = {s: with_unusable(r, unusable[s]) for s, r in spill.get(i).items()}
         if cals is None:
             yield loaded[ch.index]
             continue
-        lo, hi = ch.start_ns - ov, ch.stop_ns + ov
-        parts = [loaded[i] for i in sorted(loaded) if abs(i - ch.index) <= 1]
-        window = {s: concat([p[s] for p in parts], lo, hi) for s in loaded[ch.index]}
+        window = {s: concat([loaded[i][s] for i in need], lo, hi) for s in loaded[ch.index]}
         live = {s: r for s, r in window.items() if r.skeletons.n_frames}
         updated, info = cross_view_pass(live, cals, params.cross_view) if live else ({}, {})
         out = {}
@@ -138,7 +141,7 @@ def run_chunks(rec: Recording, names: list[str], empty: dict[str, RawBodies], pa
                chunks: list[Chunk], cals: dict[str, Calibration] | None, out: McapOut,
                rrd: Any | None) -> dict[str, dict[str, Any]]:
     """Both passes; each chunk's cores written to ``out`` (and logged to ``rrd``, a
-    ``viz.clean.ChunkedCleanRrd``) before the next is made. Returns sensor -> summary."""
+    ``viz.clean.CleanRrd``) in chunk order. Returns sensor -> summary."""
     spill = Spill(Path(out.path).parent)
     try:
         tallies = first_pass(rec, names, empty, params, chunks, spill, views=rrd is not None)

@@ -82,16 +82,16 @@ def test_chunk_plumbing_is_exact_when_windows_hold_the_session(session: dict, cr
     monkeypatch.setattr(cc, "CLEAN_OVERLAP_S", 10 * SECONDS)  # every window = the whole session
     out = d / f"clean.exact{int(cross_view)}.mcap"
     kw = {"cross_view_path": d / "aligned.mcap"} if cross_view else {}
-    # two chunks: each cross-view window (its core and its neighbour's) is the session too
-    summary = run_clean(d / "raw.mcap", out, CleanParams(chunk_s=SECONDS / 2), rrd_path=out.with_suffix(".rrd"), **kw)
-    assert {s["chunks"] for s in summary["sensors"].values()} == {2}
+    # each cross-view window (its core and the cores its overlap touches) is the session too
+    summary = run_clean(d / "raw.mcap", out, CleanParams(chunk_s=SECONDS / 4), rrd_path=out.with_suffix(".rrd"), **kw)
+    assert {s["chunks"] for s in summary["sensors"].values()} == {4}
     ref = session["cv" if cross_view else "whole"]
     _same(d / ("clean.cv.mcap" if cross_view else "clean.mcap"), out)
     assert _unchunked(summary) == _unchunked(ref)
     for s, got in summary["sensors"].items():  # each chunk's rounding: at most 1 off
         for k in SCALED:
             assert abs(got[k] - ref["sensors"][s][k]) <= 2, (s, k)
-    assert all(s["subject"]["chunk_ids"] == [s["subject"]["chosen_id"]] * 2 for s in summary["sensors"].values())
+    assert all(s["subject"]["chunk_ids"] == [s["subject"]["chosen_id"]] * 4 for s in summary["sensors"].values())
     if cross_view:
         assert summary["cross_view"]["calls"] > 0
     assert Recording(out).summary_record()["clean"] == summary
