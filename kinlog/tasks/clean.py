@@ -8,24 +8,16 @@ import logging
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from kinlog.errors import InputError, ParameterError
 from kinlog.io import McapOut, Provenance, Recording, codec, input_record, read_calibrations, read_raw, session_id_of
 from kinlog.io.provenance import relative_path
-from kinlog.joints import KINECT_V2, JointSet, has_joint, joint_name
+from kinlog.joints import JointSet, has_joint, joint_name
 from kinlog.stages.chunks import Chunk
 from kinlog.stages.clean import CleanParams, CleanResult, clean_session, cross_view_pass
-from kinlog.tasks.clean_chunks import chunk_plan, run_chunks
+from kinlog.tasks.clean_chunks import chunk_plan, empty_raw, joint_sets, run_chunks
 from kinlog.types import RawBodies
 
 log = logging.getLogger(__name__)
-
-
-def _empty_raw(sensor: str) -> RawBodies:
-    z = np.zeros(0, dtype=np.int64)
-    return RawBodies(sensor, z, z.copy(), np.zeros(0, dtype=np.int16), np.zeros((0, 0), dtype=np.uint64),
-                     np.zeros((0, 0, len(KINECT_V2), 3)), np.zeros((0, 0, len(KINECT_V2)), dtype=np.uint8))
 
 
 def _read_all(rec: Recording) -> dict[str, RawBodies]:
@@ -41,7 +33,7 @@ def _read_all(rec: Recording) -> dict[str, RawBodies]:
             out[s] = raws[s]
         else:
             log.warning("%s: %s has no frames; all its joints are unusable", rec.path, s)
-            out[s] = _empty_raw(s)
+            out[s] = empty_raw(s)
     return out
 
 
@@ -194,16 +186,14 @@ def _run_chunked(rec: Recording, names: list[str], live: list[str], chunks: list
                  out_path: str | Path, *, rrd_path: str | Path | None, pipeline: str, viz_joint: str,
                  cross_view_path: str | Path | None, session_id: str) -> dict[str, Any]:
     """``run_clean`` of a session longer than one chunk (``kinlog.tasks.clean_chunks``)."""
-    first = read_raw(rec, live, window=(chunks[0].start_ns, chunks[0].start_ns + 1_000_000_000))
-    first = {s: r for s, r in first.items() if r.n_frames}
+    sets = joint_sets(rec, live)
     if rrd_path is not None:
-        viz_joint = _viz_joint(rec, {s: r.joint_set for s, r in first.items()}, viz_joint)
+        viz_joint = _viz_joint(rec, sets, viz_joint)
     cals = _cals(cross_view_path, params, session_id, live)
-    empty = {}
     for s in names:
         if s not in live:
             log.warning("%s: %s has no frames; all its joints are unusable", rec.path, s)
-            empty[s] = _empty_raw(s)
+    empty = {s: empty_raw(s, sets[s]) if s in sets else empty_raw(s) for s in names}
     prov = _provenance(rec.path, rec.provenance, cross_view_path, session_id, params, pipeline)
     with contextlib.ExitStack() as stack:
         rrd = None
@@ -213,10 +203,10 @@ def _run_chunked(rec: Recording, names: list[str], live: list[str], chunks: list
 
             info = dataclasses.replace(session_info(rec.path, pipeline=pipeline), session_id=session_id,
                                        name=Path(out_path).resolve().parent.name or Path(out_path).stem)
-            js = next(iter(first.values())).joint_set if first else None
+            js = next(iter(sets.values())) if sets else None
             rrd = stack.enter_context(CleanRrd(rrd_path, session_id, names, js, viz_joint, info))
         out = stack.enter_context(McapOut(out_path, prov))
-        summaries = run_chunks(rec, names, empty, params, chunks, cals, out, rrd)
+        summaries = run_chunks(rec, live, empty, params, chunks, cals, out, rrd)
         summary = session_summary(summaries)
         _cross_view_summary(summary, cross_view_path, out_path)
         out.add_summary("clean", summary)

@@ -19,7 +19,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from kinlog.io import McapOut, Recording, codec, read_raw
+from kinlog.joints import KINECT_V2, JointSet
 from kinlog.stages.chunks import Chunk, plan_chunks
 from kinlog.stages.clean import CleanParams, CleanResult, clean_session, cross_view_pass
 from kinlog.stages.clean.chunked import Tally, concat, core_of, window_params, with_unusable
@@ -38,11 +41,34 @@ def session_span(rec: Recording, sensors: list[str]) -> tuple[int, int]:
 
 
 def chunk_plan(rec: Recording, sensors: list[str], params: CleanParams) -> list[Chunk]:
-    """The clean stage's chunks of ``rec`` (one chunk for a session no longer than ``chunk_s``)."""
+    """The clean stage's chunks of ``rec``: one chunk when no sensor's own recording is longer
+    than ``chunk_s`` (host clocks far apart make the session's log-time span long while each
+    sensor's data, and the memory it needs, stays short: such a session is cleaned whole, as
+    before chunking existed)."""
     if not sensors:
         return plan_chunks(0, 0, 0.0)
     start, end = session_span(rec, sensors)
+    chans = [rec.channels[codec.raw_topic(s)] for s in sensors]
+    longest = max(c.end_ns + 1 - c.start_ns for c in chans)
+    if longest <= int(round(params.chunk_s * 1e9)):
+        return plan_chunks(start, end, 0.0)
     return plan_chunks(start, end, params.chunk_s, lead_s=CLEAN_OVERLAP_S, trail_s=CLEAN_OVERLAP_S)
+
+
+def empty_raw(sensor: str, joint_set: JointSet = KINECT_V2) -> RawBodies:
+    """A sensor's series with no frames (in its own joint set)."""
+    z = np.zeros(0, dtype=np.int64)
+    return RawBodies(sensor, z, z.copy(), np.zeros(0, dtype=np.int16), np.zeros((0, 0), dtype=np.uint64),
+                     np.zeros((0, 0, len(joint_set), 3)), np.zeros((0, 0, len(joint_set)), dtype=np.uint8), joint_set)
+
+
+def joint_sets(rec: Recording, sensors: list[str]) -> dict[str, JointSet]:
+    """Each sensor's joint set, from its first frame (one small read per sensor)."""
+    out = {}
+    for s in sensors:
+        t0 = rec.channels[codec.raw_topic(s)].start_ns
+        out[s] = read_raw(rec, [s], window=(t0, t0 + 1))[s].joint_set
+    return out
 
 
 def cross_view_overlap_s(cals: dict[str, Calibration], span_s: float) -> float:
@@ -73,15 +99,15 @@ class Spill:
         self._dir.cleanup()
 
 
-def _window_raws(rec: Recording, names: list[str], empty: dict[str, RawBodies],
+def _window_raws(rec: Recording, live: list[str], empty: dict[str, RawBodies],
                  chunk: Chunk) -> dict[str, RawBodies]:
-    """Every sensor's raw frames in the chunk's window (sensors without frames: ``empty``)."""
-    live = [s for s in names if s not in empty]
+    """Every sensor's raw frames in the chunk's window (``empty[s]`` for sensor ``s`` without
+    frames there, or without frames at all: not in ``live``); in ``empty``'s order."""
     raws = read_raw(rec, live, window=chunk.window) if live else {}
-    return {s: raws[s] if s in raws else empty[s] for s in names}
+    return {s: raws[s] if s in raws and raws[s].n_frames else e for s, e in empty.items()}
 
 
-def first_pass(rec: Recording, names: list[str], empty: dict[str, RawBodies], params: CleanParams,
+def first_pass(rec: Recording, live: list[str], empty: dict[str, RawBodies], params: CleanParams,
                chunks: list[Chunk], spill: Spill, *, views: bool) -> dict[str, Tally]:
     """Clean every chunk's window, spill its core, count it; the sensors' tallies. ``views``:
     keep what only the .rrd shows (the raw positions; the judged ones of the first chunk, for
@@ -89,7 +115,7 @@ def first_pass(rec: Recording, names: list[str], empty: dict[str, RawBodies], pa
     wp = window_params(params)
     tallies: dict[str, Tally] = {}
     for ch in chunks:
-        raws = _window_raws(rec, names, empty, ch)
+        raws = _window_raws(rec, live, empty, ch)
         results = clean_session(raws, wp)
         cores = {}
         for s, res in results.items():
@@ -137,14 +163,15 @@ def second_pass(chunks: list[Chunk], spill: Spill, tallies: dict[str, Tally], pa
         yield out
 
 
-def run_chunks(rec: Recording, names: list[str], empty: dict[str, RawBodies], params: CleanParams,
+def run_chunks(rec: Recording, live: list[str], empty: dict[str, RawBodies], params: CleanParams,
                chunks: list[Chunk], cals: dict[str, Calibration] | None, out: McapOut,
                rrd: Any | None) -> dict[str, dict[str, Any]]:
-    """Both passes; each chunk's cores written to ``out`` (and logged to ``rrd``, a
+    """Both passes over the sensors of ``empty`` (each one's series without frames; ``live``:
+    those with frames in the file); each chunk's cores written to ``out`` (and logged to ``rrd``, a
     ``viz.clean.CleanRrd``) in chunk order. Returns sensor -> summary."""
     spill = Spill(Path(out.path).parent)
     try:
-        tallies = first_pass(rec, names, empty, params, chunks, spill, views=rrd is not None)
+        tallies = first_pass(rec, live, empty, params, chunks, spill, views=rrd is not None)
         for cores in second_pass(chunks, spill, tallies, params, cals):
             for res in cores.values():
                 if res.skeletons.n_frames:
@@ -153,4 +180,4 @@ def run_chunks(rec: Recording, names: list[str], empty: dict[str, RawBodies], pa
                 rrd.log_chunk(cores)
     finally:
         spill.close()
-    return {s: tallies[s].summary(params, len(chunks)) for s in names}
+    return {s: tallies[s].summary(params, len(chunks)) for s in empty}

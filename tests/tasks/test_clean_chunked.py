@@ -165,7 +165,10 @@ def test_memory_is_bounded_by_the_chunk(session: dict, monkeypatch: pytest.Monke
     run_clean(d / "raw.mcap", d / "clean.mem.mcap", CleanParams(chunk_s=chunk_s))
     session_frames = int(SECONDS * 30)
     window_frames = int((chunk_s + 2 * cc.CLEAN_OVERLAP_S) * 30) + 2
-    assert len(seen["read"]) == 5 * 5 and len(seen["write"]) == 5 * 5  # 5 chunks x 5 sensors
+    # 5 chunks x 5 sensors, plus each sensor's first frame (its joint set)
+    reads = sorted(seen["read"])
+    assert len(reads) == 5 * 5 + 5 and reads[:5] == [1] * 5 and reads[5] > 1
+    assert len(seen["write"]) == 5 * 5
     assert max(seen["read"]) <= window_frames < session_frames / 3
     assert max(seen["clean"]) <= window_frames
     assert max(seen["write"]) <= int(chunk_s * 30) + 2
