@@ -185,3 +185,34 @@ def test_a_session_within_one_chunk_takes_the_whole_path(session: dict, monkeypa
     d = session["dir"]
     run_clean(d / "raw.mcap", d / "clean.one.mcap", CleanParams(chunk_s=SECONDS + 1))
     _same(d / "clean.mcap", d / "clean.one.mcap")
+
+
+def test_sensors_apart_in_log_time_and_azure_joints(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Windows where a sensor has no frames (its data lies elsewhere in log time) and a joint
+    set of 32 joints: the plumbing stays exact (windows holding the whole session)."""
+    import dataclasses
+
+    from kinlog.io import McapOut, Provenance
+    from tests.stages.clean.clean_toy import as_raw, walker
+
+    a = as_raw("kinect1", walker(900, seed=1))
+    b = as_raw("kinect2", walker(900, seed=2, yaw_deg=60.0))
+    b = dataclasses.replace(b, t_ns=b.t_ns + 60_000_000_000, device_t_ns=b.device_t_ns + 60_000_000_000)
+    raw = tmp_path / "raw.mcap"
+    with McapOut(raw, Provenance("simulate", "apart")) as out:
+        out.write_raw(a)
+        out.write_raw(b)
+    run_clean(raw, tmp_path / "whole.mcap", CleanParams(chunk_s=0.0))
+    monkeypatch.setattr(cc, "CLEAN_OVERLAP_S", 1000.0)
+    summary = run_clean(raw, tmp_path / "chunked.mcap", CleanParams(chunk_s=10.0), rrd_path=tmp_path / "c.rrd")
+    assert summary["sensors"]["kinect1"]["chunks"] == 9  # 1 .. 91 s in 10 s cores
+    _same(tmp_path / "whole.mcap", tmp_path / "chunked.mcap")
+
+    az = tmp_path / "az"
+    az.mkdir()
+    run_simulate(SimConfig(duration_s=24.0, seed=5), az / "raw.mcap", joint_set="azure_kinect")
+    run_clean(az / "raw.mcap", az / "whole.mcap", CleanParams(chunk_s=0.0))
+    s = run_clean(az / "raw.mcap", az / "chunked.mcap", CleanParams(chunk_s=8.0), rrd_path=az / "c.rrd")
+    assert {d["chunks"] for d in s["sensors"].values()} == {3}
+    assert len(s["sensors"]["kinect1"]["joints"]) == 32
+    _same(az / "whole.mcap", az / "chunked.mcap")
