@@ -275,6 +275,13 @@ class AlignParams(Params):
             it (this stage never opens files) and records it among its inputs.
         foxglove: an output option, not used by the stage: also write the ``/foxglove/scene``
             and ``/foxglove/tf`` channels into aligned.mcap (``kinlog.viz.foxglove``).
+        chunk_s: seconds of log time per chunk (0 = the whole session at once). A session
+            longer than this is aligned in chunks (``kinlog.stages.align.chunked``): the clocks
+            from windowed offsets gathered chunk by chunk (each estimation chunk at least
+            ``timesync.global_span_s`` long) and fitted once, the reference, mirroring and rigid
+            transforms from a bounded subsample of frames, then each chunk resampled,
+            transformed and written before the next is read. Shorter sessions: one chunk,
+            computed exactly as the whole session.
     """
 
     _section = "align"
@@ -286,3 +293,4 @@ class AlignParams(Params):
     rigid: RigidParams = param(factory=RigidParams)
     calibration: str = param("", Type((str,)))
     foxglove: bool = True
+    chunk_s: float = param(120.0, Interval(float, 0, None, finite=True))

@@ -17,6 +17,9 @@ from kinlog.io import McapOut, Provenance, Recording, input_record, read_skeleto
 from kinlog.io.atomic import atomic_write_text
 from kinlog.stages.align import AlignParams, AlignResult, align_session
 from kinlog.stages.align.calibfile import dump_calibration, load_calibration_file
+from kinlog.stages.align.chunked import ChunkedAlign
+from kinlog.tasks.align_chunked import align_in_chunks, wants_chunks
+from kinlog.types import Calibration
 
 log = logging.getLogger(__name__)
 
@@ -36,15 +39,18 @@ def run_align(clean_path: str | Path, out_path: str | Path, params: AlignParams 
     rec = Recording(clean_path)
     prov = rec.provenance
     session_id = session_id_of(prov, rec.path)
-    clean = read_skeletons(rec, "clean")
     if calibration_path is None and params.calibration:
         calibration_path = Path(params.calibration)
     cals = load_calibration_file(calibration_path) if calibration_path is not None else None
-    res = align_session(clean, params, cals)
-    truth = read_truth(rec)
     inputs = [input_record(clean_path, prov.stage if prov else "")]
     if calibration_path is not None:
         inputs.append(input_record(calibration_path, "calibration"))
+    if wants_chunks(rec, params):
+        return _run_chunked(rec, out_path, params, cals, inputs, session_id, rrd_path=rrd_path, pipeline=pipeline,
+                            calibration_path=calibration_path, save_calibration=save_calibration)
+    clean = read_skeletons(rec, "clean")
+    res = align_session(clean, params, cals)
+    truth = read_truth(rec)
     choice = res.summary.get("reference_choice", {})
     provenance = Provenance("align", session_id, params=dataclasses.asdict(params), pipeline=pipeline,
                             inputs=tuple(inputs),
@@ -67,6 +73,30 @@ def run_align(clean_path: str | Path, out_path: str | Path, params: AlignParams 
         from kinlog.viz.session import session_info
 
         log_align(rrd_path, session_id, res, session_info(out_path, pipeline=pipeline))
+    return summary
+
+
+def _run_chunked(rec: Recording, out_path: str | Path, params: AlignParams, cals: dict[str, Calibration] | None,
+                 inputs: list[dict[str, Any]], session_id: str, *, rrd_path: str | Path | None, pipeline: str,
+                 calibration_path: str | Path | None, save_calibration: str | Path | None) -> dict[str, Any]:
+    """:func:`run_align` of a session longer than ``params.chunk_s`` (:mod:`.align_chunked`)."""
+    def provenance_of(ca: ChunkedAlign) -> Provenance:
+        return Provenance("align", session_id, params=dataclasses.asdict(params), pipeline=pipeline,
+                          inputs=tuple(inputs),
+                          resolved={"reference": ca.reference, "reference_rule": ca.choice.rule})
+
+    rrd = None
+    if rrd_path is not None:
+        from kinlog.viz.session import session_info
+
+        # the output does not exist yet: its session is the input's
+        rrd = (Path(rrd_path), session_id, session_info(rec.path, pipeline=pipeline))
+    extra = {"calibration_file": str(calibration_path)} if calibration_path is not None else {}
+    ca, summary = align_in_chunks(rec, out_path, params, provenance_of, calibrations=cals, truth=True,
+                                  foxglove=params.foxglove, rrd=rrd, extra_summary=extra)
+    if save_calibration is not None:
+        write_calibration_file(save_calibration, ca.result())
+        summary["saved_calibration"] = str(save_calibration)
     return summary
 
 

@@ -14,7 +14,9 @@ from typing import Any
 
 from kinlog.io import McapOut, Provenance, Recording, input_record, read_calibrations, read_skeletons, session_id_of
 from kinlog.stages.align import AlignParams, align_session
+from kinlog.stages.align.chunked import ChunkedAlign
 from kinlog.tasks.align import write_aligned_channels
+from kinlog.tasks.align_chunked import align_in_chunks, wants_chunks
 
 
 def run_realign(clean_path: str | Path, out_path: str | Path, params: AlignParams | None = None, *,
@@ -34,10 +36,17 @@ def run_realign(clean_path: str | Path, out_path: str | Path, params: AlignParam
     prov = rec.provenance
     session_id = session_id_of(prov, rec.path)
     cal_rec = Recording(calibrations_path)
-    res = align_session(read_skeletons(rec, "clean"), params, calibrations=read_calibrations(cal_rec),
-                        use_calibration_clocks=True)
     inputs = (input_record(clean_path, prov.stage if prov else ""),
               input_record(calibrations_path, cal_rec.provenance.stage if cal_rec.provenance else ""))
+    if wants_chunks(rec, params):  # a long session: chunk by chunk, the same values
+        def provenance_of(ca: ChunkedAlign) -> Provenance:
+            return Provenance("align", session_id, params=dataclasses.asdict(params), pipeline=pipeline,
+                              inputs=inputs, resolved={"reference": ca.reference, "calibrations": "given"})
+
+        return align_in_chunks(rec, out_path, params, provenance_of, calibrations=read_calibrations(cal_rec),
+                               use_calibration_clocks=True)[1]
+    res = align_session(read_skeletons(rec, "clean"), params, calibrations=read_calibrations(cal_rec),
+                        use_calibration_clocks=True)
     provenance = Provenance("align", session_id, params=dataclasses.asdict(params), pipeline=pipeline,
                             inputs=inputs, resolved={"reference": res.reference, "calibrations": "given"})
     summary = dict(res.summary)

@@ -16,12 +16,14 @@ is at y = 0; x left, z forward as the camera looks: ``ViewCoordinates.LUF`` on `
 from __future__ import annotations
 
 from pathlib import Path
+from types import TracebackType
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
 from kinlog.stages.align import AlignResult
+from kinlog.stages.align.chunked import ChunkedAlign, ChunkOut
 from kinlog.types import Calibration
 from kinlog.viz.blueprint import LEVEL_EYE, VIEW_CONTENTS
 from kinlog.viz.level import Level, camera_up_axes, estimate_level
@@ -51,22 +53,74 @@ def log_align(path: str | Path, session_id: str, res: AlignResult, session: Sess
             log_sensor_pose(out, out.entity("sensors", s), res.calibrations[s], level, color)
             if s != res.reference:
                 out.send_scalars(out.entity("residuals", s), ref_t, res.residual_rms_m[s] * 1e3, color, s)
-            c = res.clocks.get(s)
-            if c is not None and c.window_t_ns.size:
-                t_ref = np.rint(c.to_reference(c.window_t_ns)).astype(np.int64)
-                out.send_scalars(out.entity("clock", s), t_ref, c.window_offset_ns / 1e6, color, s)
-            sw = res.leg_swaps.get(s)
-            if sw is not None and sw.any() and c is not None:
-                src_t = res.native_t_ns.get(s)
-                if src_t is not None:
-                    t_ref = np.rint(c.to_reference(src_t[sw])).astype(np.int64)
-                    path_sw = out.entity("leg_swaps", s)
-                    out.rec.send_columns(path_sw, indexes=out.indexes(t_ref),
-                                         columns=rr.Scalars.columns(scalars=np.full(t_ref.size, float(i + 1))))
-                    out.log_static(path_sw, rr.SeriesPoints(colors=[color], markers=["cross"], names=[s]))
-        out.log_static(out.entity("summary"), rr.TextDocument(_table(res, level), media_type=rr.MediaType.MARKDOWN))
-        out.rec.send_blueprint(stage_blueprint(), make_active=False, make_default=True)
+            _log_clock_and_swaps(out, res, s, i, color)
+        _log_end(out, res, level)
     return Path(path)
+
+
+def _log_clock_and_swaps(out: RrdOut, res: AlignResult, s: str, i: int, color: tuple[int, int, int, int]) -> None:
+    """Sensor ``s``'s (the i-th) windowed clock offsets and its leg-swap markers."""
+    c = res.clocks.get(s)
+    if c is not None and c.window_t_ns.size:
+        t_ref = np.rint(c.to_reference(c.window_t_ns)).astype(np.int64)
+        out.send_scalars(out.entity("clock", s), t_ref, c.window_offset_ns / 1e6, color, s)
+    sw = res.leg_swaps.get(s)
+    if sw is not None and sw.any() and c is not None:
+        src_t = res.native_t_ns.get(s)
+        if src_t is not None:
+            t_ref = np.rint(c.to_reference(src_t[sw])).astype(np.int64)
+            path_sw = out.entity("leg_swaps", s)
+            out.rec.send_columns(path_sw, indexes=out.indexes(t_ref),
+                                 columns=rr.Scalars.columns(scalars=np.full(t_ref.size, float(i + 1))))
+            out.log_static(path_sw, rr.SeriesPoints(colors=[color], markers=["cross"], names=[s]))
+
+
+def _log_end(out: RrdOut, res: AlignResult, level: Level) -> None:
+    """The calibration table and the stage's blueprint."""
+    out.log_static(out.entity("summary"), rr.TextDocument(_table(res, level), media_type=rr.MediaType.MARKDOWN))
+    out.rec.send_blueprint(stage_blueprint(), make_active=False, make_default=True)
+
+
+class ChunkedAlignLog:
+    """``aligned.rrd`` of a session aligned in chunks (the same entities as :func:`log_align`):
+    each chunk's skeletons and residuals as it comes (:meth:`chunk`), the sensor poses, clocks,
+    leg swaps and the table at the end (:meth:`finish`). Levelled once, from the estimate's
+    subsample of aligned joints. A context manager; the file appears when it closes."""
+
+    def __init__(self, path: str | Path, session_id: str, ca: ChunkedAlign, session: SessionInfo | None = None) -> None:
+        self.ca = ca
+        self.out = RrdOut(path, session_id, "aligned", session)
+        ups = np.array([ca.transforms[s].rotation @ np.array([0.0, 1.0, 0.0]) for s in ca.sensors])
+        self.level = estimate_level(ca.level_positions, list(ca.joint_set.joints), ups)
+
+    def __enter__(self) -> ChunkedAlignLog:
+        out = self.out.__enter__()
+        out.log_topology(self.ca.joint_set, self.ca.sensors)
+        out.log_view_coordinates(out.prefix, rr.ViewCoordinates.LUF)
+        return self
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> bool:
+        return bool(self.out.__exit__(et, ev, tb))
+
+    def chunk(self, co: ChunkOut) -> None:
+        """One chunk's aligned skeletons (levelled) and residuals to the reference."""
+        out = self.out
+        for i, s in enumerate(self.ca.sensors):
+            a = co.aligned[s]
+            cid = out.sensor_class(s, i)
+            out.send_skeletons(out.entity(s), a.t_ns, self.level.apply(a.positions), a.valid, cid)
+            if s != self.ca.reference and a.n_frames:
+                out.send_scalars(out.entity("residuals", s), a.t_ns, co.residual_rms_m[s] * 1e3,
+                                 sensor_color(cid), s)
+
+    def finish(self, res: AlignResult) -> None:
+        """The poses, clocks, leg swaps and the table (after the last chunk)."""
+        out = self.out
+        for i, s in enumerate(self.ca.sensors):
+            color = sensor_color(out.sensor_class(s, i))
+            log_sensor_pose(out, out.entity("sensors", s), res.calibrations[s], self.level, color)
+            _log_clock_and_swaps(out, res, s, i, color)
+        _log_end(out, res, self.level)
 
 
 def log_sensor_pose(out: RrdOut, path: str, cal: Calibration, level: Level, color: tuple[int, int, int, int]) -> None:

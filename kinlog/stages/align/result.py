@@ -115,10 +115,61 @@ def _calibration(s: str, ref: str, dec: Decisions, rms_j: np.ndarray, n_ok: int,
     )
 
 
-def _sensor_summary(s: str, ref: str, dec: Decisions, clean: Skeletons, a: Skeletons, cal: Calibration,
-                    resid: np.ndarray, period: float, n_drop: int) -> dict[str, Any]:
-    """The summary's entry for sensor ``s``: clean = its input, a = its aligned Skeletons,
-    resid = its per-frame residual RMS (m), period = its nominal frame period (ns)."""
+@dataclass
+class Tally:
+    """A sensor's counts for the summary, summed over the chunks of a session (or taken over the
+    whole session at once): input frames, the frames clean had relabelled (legs), the aligned
+    frames interpolated, the joint-frames missing for a gap and those valid, and the per-frame
+    residual RMS (m) as its sum of squares over the frames that have one and their number; with
+    ``joints`` also the per-joint squared distances to the reference (m^2) and their counts."""
+
+    frames_in: int = 0
+    leg_swaps_clean: int = 0
+    interpolated_frames: int = 0
+    gap_joint_frames: int = 0
+    valid_joint_frames: int = 0
+    resid_sq: float = 0.0
+    resid_n: int = 0
+    joint_sq: np.ndarray | None = None
+    joint_n: np.ndarray | None = None
+
+    def add(self, clean: Skeletons, a: Skeletons, resid: np.ndarray) -> None:
+        """Count a sensor's clean frames, its aligned frames and their per-frame residual RMS (m)."""
+        self.frames_in += int(clean.n_frames)
+        self.leg_swaps_clean += int(((clean.correction & Correction.LEG_SWAP) != 0).sum())
+        self.interpolated_frames += int(((a.correction & Correction.INTERPOLATED) != 0).sum())
+        self.gap_joint_frames += int((a.reason == Reason.GAP).sum())
+        self.valid_joint_frames += int(a.valid.sum())
+        self.resid_sq += float(np.nansum(resid ** 2))
+        self.resid_n += int(np.isfinite(resid).sum())
+
+    def add_joints(self, a: Skeletons, refa: Skeletons) -> None:
+        """Sum the per-joint squared distances of the aligned sensor to the reference."""
+        ok = a.valid & refa.valid
+        d2 = np.where(ok, ((a.positions - refa.positions) ** 2).sum(axis=2), 0.0)
+        jsq, jn = d2.sum(axis=0), ok.sum(axis=0)
+        self.joint_sq = jsq if self.joint_sq is None else self.joint_sq + jsq
+        self.joint_n = jn if self.joint_n is None else self.joint_n + jn
+
+    def rms_joints(self) -> tuple[np.ndarray, int]:
+        """(RMS distance per joint float64 (n_joints,), m, NaN where never both valid; the
+        joint-frames valid in both)."""
+        assert self.joint_sq is not None and self.joint_n is not None
+        with np.errstate(all="ignore"):
+            rms = np.sqrt(self.joint_sq / np.maximum(self.joint_n, 1))
+        rms[self.joint_n == 0] = np.nan
+        return rms, int(self.joint_n.sum())
+
+    def rms_mm(self) -> float:
+        """RMS over frames of the per-frame residual RMS, mm (NaN when no frame has one)."""
+        with np.errstate(all="ignore"):
+            return float(np.sqrt(np.float64(self.resid_sq) / self.resid_n)) * 1e3 if self.resid_n else float("nan")
+
+
+def _sensor_summary(s: str, ref: str, dec: Decisions, tally: Tally, cal: Calibration, period: float,
+                    n_drop: int) -> dict[str, Any]:
+    """The summary's entry for sensor ``s``: tally = its counts (input, aligned, residuals),
+    period = its nominal frame period (ns)."""
     c = dec.clocks[s]
     fit = dec.fits.get(s)
     return {
@@ -128,14 +179,14 @@ def _sensor_summary(s: str, ref: str, dec: Decisions, clean: Skeletons, a: Skele
         "clock_offset_std_ms": _num(c.offset_std_ns / 1e6), "clock_peak_corr": _num(c.peak_corr),
         "clock_peak_margin": _num(c.peak_margin), "clock_method": c.method,
         "nominal_rate_hz": _num(1e9 / period) if np.isfinite(period) else None,
-        "frames_in": int(clean.n_frames), "dropped_frames": n_drop,
-        "leg_swaps_clean": int(((clean.correction & Correction.LEG_SWAP) != 0).sum()),
+        "frames_in": tally.frames_in, "dropped_frames": n_drop,
+        "leg_swaps_clean": tally.leg_swaps_clean,
         "leg_swaps_align": int(dec.leg_swaps[s].sum()),
-        "interpolated_frames": int(((a.correction & Correction.INTERPOLATED) != 0).sum()),
-        "gap_joint_frames": int((a.reason == Reason.GAP).sum()),
-        "valid_joint_frames": int(a.valid.sum()),
+        "interpolated_frames": tally.interpolated_frames,
+        "gap_joint_frames": tally.gap_joint_frames,
+        "valid_joint_frames": tally.valid_joint_frames,
         "n_pairs": cal.n_pairs,
-        "rms_residual_mm": _num(float(np.sqrt(np.nanmean(resid ** 2))) * 1e3) if s != ref else 0.0,
+        "rms_residual_mm": _num(tally.rms_mm()) if s != ref else 0.0,
         "rotation_std_deg": _num(fit.posterior_rotation_std_deg) if fit is not None else None,
         "position_std_cm": _num(fit.position_std_m * 100) if fit is not None else None,
     }
@@ -147,15 +198,34 @@ def assemble(clean: dict[str, Skeletons], aligned: dict[str, Skeletons], sensors
     the reference first) and the decisions: residuals, calibrations and the summary (with the
     fits whose residual scale is far above the others' flagged ``suspect_fit``)."""
     ref = sensors[0]
-    calibs: dict[str, Calibration] = {}
     resid: dict[str, np.ndarray] = {}
-    summ: dict[str, Any] = {}
+    tallies: dict[str, Tally] = {}
+    rms: dict[str, tuple[np.ndarray, int]] = {}
     for s in sensors:
         rms_j, resid[s], ok = residuals(aligned[s], aligned[ref])
-        period = nominal_period_ns(clean[s].t_ns)
-        n_drop = dropped_frames(clean[s].t_ns, period)
-        calibs[s] = _calibration(s, ref, dec, rms_j, int(ok.sum()), n_drop)
-        summ[s] = _sensor_summary(s, ref, dec, clean[s], aligned[s], calibs[s], resid[s], period, n_drop)
+        rms[s] = rms_j, int(ok.sum())
+        tallies[s] = Tally()
+        tallies[s].add(clean[s], aligned[s], resid[s])
+    calibs, summary = summarize(sensors, {s: clean[s].t_ns for s in sensors}, tallies, rms, choice, max_gap_s, dec)
+    return AlignResult(aligned=aligned, calibrations=calibs, reference=ref, summary=summary, clocks=dec.clocks,
+                       residual_rms_m=resid, leg_swaps=dec.leg_swaps, mirror_scores=dec.scores,
+                       native_t_ns={s: clean[s].t_ns for s in sensors})
+
+
+def summarize(sensors: list[str], native_t_ns: dict[str, np.ndarray], tallies: dict[str, Tally],
+              rms: dict[str, tuple[np.ndarray, int]], choice: ReferenceChoice, max_gap_s: float, dec: Decisions,
+              ) -> tuple[dict[str, Calibration], dict[str, Any]]:
+    """The calibrations and the JSON-able summary of a session from each sensor's input
+    timestamps (int64 ns), its tally, its per-joint residual RMS (m) with the joint-frames
+    behind it, and the decisions (sensors: the reference first)."""
+    ref = sensors[0]
+    calibs: dict[str, Calibration] = {}
+    summ: dict[str, Any] = {}
+    for s in sensors:
+        period = nominal_period_ns(native_t_ns[s])
+        n_drop = dropped_frames(native_t_ns[s], period)
+        calibs[s] = _calibration(s, ref, dec, rms[s][0], rms[s][1], n_drop)
+        summ[s] = _sensor_summary(s, ref, dec, tallies[s], calibs[s], period, n_drop)
     suspects = suspect_fits(dec.fits)
     for s in summ:
         summ[s]["suspect_fit"] = s in suspects
@@ -168,9 +238,7 @@ def assemble(clean: dict[str, Skeletons], aligned: dict[str, Skeletons], sensors
         },
         "max_gap_s": max_gap_s,
     }
-    return AlignResult(aligned=aligned, calibrations=calibs, reference=ref, summary=summary, clocks=dec.clocks,
-                       residual_rms_m=resid, leg_swaps=dec.leg_swaps, mirror_scores=dec.scores,
-                       native_t_ns={s: clean[s].t_ns for s in sensors})
+    return calibs, summary
 
 
 def _num(v: float) -> float | None:

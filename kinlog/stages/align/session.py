@@ -376,13 +376,14 @@ def _fit_and_fix_legs(native: dict[str, Skeletons], rs: dict[str, Skeletons], se
 
 def _leg_swaps_round(native: dict[str, Skeletons], rs: dict[str, Skeletons], sensors: list[str],
                      transforms: dict[str, RigidTransform], clocks: dict[str, ClockFit], params: AlignParams,
-                     leg_swaps: dict[str, np.ndarray]) -> set[str]:
+                     leg_swaps: dict[str, np.ndarray], t0_ns: int | None = None) -> set[str]:
     """Step 6, one round: each sensor's legs (in the reference frame) against the consensus of
     the others (:func:`_consensus`, brought back onto the sensor's own timestamps), with and
     without ``leg_mirror``, on its own frames (:func:`.facing.leg_swap_frames`). Relabels the
     swapped frames in ``native`` and toggles them in ``leg_swaps`` (in place).
 
-    Returns the sensors relabelled in this round.
+    t0_ns: the origin of the consensus' times (the reference's first timestamp of the session
+    when ``native`` holds a time chunk of it). Returns the sensors relabelled in this round.
     """
     ref = sensors[0]
     js = native[ref].joint_set
@@ -399,7 +400,7 @@ def _leg_swaps_round(native: dict[str, Skeletons], rs: dict[str, Skeletons], sen
         full[:, legs] = cons
         cons_sk = Skeletons.from_positions("consensus", ref_t, full, ref, js)
         t_nat = np.rint(clocks[s].to_reference(native[s].t_ns)).astype(np.int64)
-        ident = ClockFit(0, 0.0, int(ref_t[0]), method="assumed")
+        ident = ClockFit(0, 0.0, int(ref_t[0]) if t0_ns is None else t0_ns, method="assumed")
         cons_nat = resample(cons_sk, t_nat, ident, params.resample.max_gap_s)
         own = transforms[s].apply(native[s].positions)
         swap, _dk, _ds = leg_swap_frames(own, native[s].valid, cons_nat.positions, js,

@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 import warnings
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -686,6 +687,15 @@ def coarse_lag(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, *, max_gap
     return got
 
 
+class WindowSpan(NamedTuple):
+    """What :func:`fit_offsets` uses of a search layout: window length ``w``, grid step ``dt``
+    and the reference's span ``span``, all seconds."""
+
+    w: float
+    dt: float
+    span: float
+
+
 @dataclass(frozen=True, eq=False)
 class _Layout:
     """Step 1 of :func:`_estimate_clock`: the search grids and the FFT block layout.
@@ -976,14 +986,15 @@ def _window_offsets(bs: np.ndarray, centre_m: int, chan_w: np.ndarray, lay: _Lay
     return np.array(wt), np.array(wo)
 
 
-def _fit_offsets(wt_a: np.ndarray, wo_a: np.ndarray, lag_global: float, t0_rel: float, lay: _Layout,
-                 params: TimeSyncParams) -> tuple[float, float, float, float, np.ndarray, np.ndarray]:
+def fit_offsets(wt_a: np.ndarray, wo_a: np.ndarray, lag_global: float, t0_rel: float, lay: _Layout | WindowSpan,
+                params: TimeSyncParams) -> tuple[float, float, float, float, np.ndarray, np.ndarray]:
     """Step 6 of :func:`_estimate_clock`: offset at t0 and drift from the windowed offsets
     (:func:`_window_offsets`; those that jumped to an alias rejected), with standard errors
     inflated for the windows' overlap and floored by ``offset_std_floor_s``; the global offset
     ``lag_global`` (s) when there are too few windows. t0_rel: the sensor's first timestamp,
-    s from ``origin``. Returns (offset s, its std s, drift s/s, its std, the windows kept:
-    centres s, offsets s)."""
+    s from ``origin``. lay: what is used of the layout (window length ``w`` s, grid step ``dt``
+    s, reference span ``span`` s; a :class:`WindowSpan` for windows gathered chunk by chunk).
+    Returns (offset s, its std s, drift s/s, its std, the windows kept: centres s, offsets s)."""
     inflate = np.sqrt(max(1.0, lay.w / params.window_step_s))  # windows overlap: errors correlated
     drift = 0.0
     drift_std = float("nan")
@@ -1024,7 +1035,7 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
     3. the global correlation peak under both lateral labellings, checked (:func:`_global_peak`);
     4. the offset refined on the fine channels (:func:`_fine_offset`);
     5. the offsets of sliding windows along the whole overlap (:func:`_window_offsets`);
-    6. offset and drift fitted to them (:func:`_fit_offsets`).
+    6. offset and drift fitted to them (:func:`fit_offsets`).
 
     Raises StageError naming the sensor (no motion, no or no clear peak, too little overlap).
     """
@@ -1038,7 +1049,7 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
     bs, centre_m, chan_w, lag_global = _fine_offset(sig, ch, lay, swapped, lag_global)
     wt_a, wo_a = _window_offsets(bs, centre_m, chan_w, lay, params, name)
     t0_rel = (int(sk.t_ns[0]) - lay.origin) / 1e9
-    offset_s, offset_std, drift, drift_std, wt_a, wo_a = _fit_offsets(wt_a, wo_a, lag_global, t0_rel, lay, params)
+    offset_s, offset_std, drift, drift_std, wt_a, wo_a = fit_offsets(wt_a, wo_a, lag_global, t0_rel, lay, params)
     if abs(offset_s - lag_global) > 2 * params.window_search_s:
         log.warning("%s: windowed clock offsets disagree with the global peak (%.4f vs %.4f s)",
                     name, offset_s, lag_global)

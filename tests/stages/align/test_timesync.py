@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 
 from kinlog.stages.align.params import TimeSyncParams
-from kinlog.stages.align.timesync import _fit_offsets, _layout
+from kinlog.stages.align.timesync import fit_offsets, _layout
 from tests.stages.align.test_align import session
 
 P = TimeSyncParams()
@@ -47,18 +47,18 @@ def test_offset_and_drift_fit_recovers_a_line_and_drops_an_alias() -> None:
     wo = 0.021 + 80e-6 * (wt - t0_rel)  # offsets on an exact line
     wo_alias = wo.copy()
     wo_alias[3] += 0.55  # one window jumped a step alias
-    off, off_std, drift, drift_std, kt, ko = _fit_offsets(wt, wo_alias, 0.02, t0_rel, lay, P)
+    off, off_std, drift, drift_std, kt, ko = fit_offsets(wt, wo_alias, 0.02, t0_rel, lay, P)
     assert kt.size == wt.size - 1 and not np.isin(wt[3], kt)
     assert abs(off - 0.021) < 1e-12 and abs(drift - 80e-6) < 1e-12
     # no scatter about the line: the standard errors are the floor alone, and 0 for the drift
     assert abs(off_std - P.offset_std_floor_s) < 1e-12 and drift_std < 1e-12
     # without the drift fit: the mean offset and its standard error (windows overlap: inflated)
     q = dataclasses.replace(P, fit_drift=False)
-    off2, off_std2, drift2, _ds, _kt, _ko = _fit_offsets(wt, wo, 0.02, t0_rel, lay, q)
+    off2, off_std2, drift2, _ds, _kt, _ko = fit_offsets(wt, wo, 0.02, t0_rel, lay, q)
     inflate = np.sqrt(P.window_s / P.window_step_s)
     se = np.std(wo, ddof=1) / np.sqrt(wo.size) * inflate
     assert drift2 == 0.0 and abs(off2 - wo.mean()) < 1e-15
     assert abs(off_std2 - np.hypot(se, P.offset_std_floor_s)) < 1e-15
     # fewer than two windows: the global peak's offset, no standard error
-    off3, off_std3, *_ = _fit_offsets(wt[:1], wo[:1], 0.02, t0_rel, lay, P)
+    off3, off_std3, *_ = fit_offsets(wt[:1], wo[:1], 0.02, t0_rel, lay, P)
     assert off3 == 0.02 and np.isnan(off_std3)
