@@ -68,7 +68,7 @@ def align_in_chunks(rec: Recording, out_path: str | Path, params: AlignParams, p
             for sk in co.aligned.values():
                 out.write_skeletons("aligned", sk)
             if has_truth:
-                _write_truth(out, rec, co)
+                _write_truth(out, rec, co, co.chunk.index == len(ca.plan) - 1)
             if scene is not None:
                 scene.write(out, co)
             if log is not None:
@@ -86,9 +86,11 @@ def align_in_chunks(rec: Recording, out_path: str | Path, params: AlignParams, p
     return ca, summary
 
 
-def _write_truth(out: McapOut, rec: Recording, co: ChunkOut) -> None:
-    """The ``/truth`` frames logged in the chunk's core (the sensor poses with the first chunk)."""
-    tr = read_truth(rec, window=(co.chunk.start_ns, co.chunk.stop_ns))
+def _write_truth(out: McapOut, rec: Recording, co: ChunkOut, last: bool) -> None:
+    """The ``/truth`` frames logged in the chunk's core (the sensor poses with the first chunk;
+    the first and the last chunk also take what the truth holds before and after the sensors)."""
+    lo = co.chunk.start_ns if co.chunk.index else -(1 << 62)
+    tr = read_truth(rec, window=(lo, 1 << 62 if last else co.chunk.stop_ns))
     if tr is None:
         return
     poses = {codec.truth_sensor_topic(s) for s in tr.poses}

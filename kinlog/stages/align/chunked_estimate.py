@@ -81,9 +81,10 @@ def concat(parts: list[Skeletons], like: Skeletons) -> Skeletons:
                              for k in ("t_ns", "positions", "valid", "reason", "state", "correction", "body_id")})
 
 
-def step_of(n: int, budget: int = FIT_FRAMES) -> int:
-    """Keep every k-th of ``n`` frames so that at most ``budget`` remain: k >= 1."""
-    return max(1, -(-int(n) // budget))
+def step_of(n: int, budget: int | None = None) -> int:
+    """Keep every k-th of ``n`` frames so that at most ``budget`` (default ``FIT_FRAMES``)
+    remain: k >= 1."""
+    return max(1, -(-int(n) // (budget or FIT_FRAMES)))
 
 
 @dataclass
