@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 
 from kinlog.stages.align.params import TimeSyncParams
-from kinlog.stages.align.timesync import fit_offsets, _layout
+from kinlog.stages.align.timesync import _layout, fit_offsets
 from tests.stages.align.test_align import session
 
 P = TimeSyncParams()
