@@ -18,7 +18,7 @@ from kinlog.errors import EmptyInputError, ParameterError, SchemaError, StageErr
 from kinlog.stages.align.facing import leg_swap_frames, mirror_score, relabel
 from kinlog.stages.align.params import AlignParams, FacingParams
 from kinlog.stages.align.reference import AUTO, ReferenceChoice, choose_reference
-from kinlog.stages.align.resample import resample
+from kinlog.stages.align.resample import frame_geometry, interpolate, resample, valid_brackets
 from kinlog.stages.align.result import AlignResult, Decisions, assemble
 from kinlog.stages.align.rigid import RigidFit
 from kinlog.stages.align.timesync import (
@@ -75,10 +75,12 @@ def align_session(clean: dict[str, Skeletons], params: AlignParams,
     # 3. onto the reference timeline
     rs = _resample_all(native, sensors, clocks, params.resample.max_gap_s)
     # 4. facing, relative
+    before = dict(mirrored)
     relation = _relative_facing(native, rs, sensors, scores, mirrored, params, given)
     # 5. space, and 6. the leg swaps left after clean (refitting after each relabelling)
+    flipped = {s for s in sensors if mirrored[s] != before[s]}
     transforms, fits, methods, leg_swaps = _fit_and_fix_legs(native, rs, sensors, clocks, params, given,
-                                                             given_method)
+                                                             given_method, flipped)
     # into the reference frame one sensor at a time, dropping what is no longer needed as we
     # go: on long sessions the relabelled and resampled series are most of the memory
     del native
@@ -342,12 +344,14 @@ def _resolve_mirrors(rs: dict[str, Skeletons], ref: str, scores: dict[str, float
 
 def _fit_and_fix_legs(native: dict[str, Skeletons], rs: dict[str, Skeletons], sensors: list[str],
                       clocks: dict[str, ClockFit], params: AlignParams, given: dict[str, RigidTransform],
-                      given_method: dict[str, str],
+                      given_method: dict[str, str], relabelled: set[str] | None = None,
                       ) -> tuple[dict[str, RigidTransform], dict[str, RigidFit], dict[str, str], dict[str, np.ndarray]]:
     """Steps 5 and 6: the transforms (:func:`.transforms.fit_all`), then, with >= 3 sensors and
     ``facing.detect_leg_swaps``, rounds of per-frame leg-swap checks (:func:`_leg_swaps_round`):
     a sensor relabelled in a round is resampled again and refitted (the fits whose inputs did not
-    change are kept). ``native`` and ``rs`` are updated in place.
+    change are kept). ``native`` and ``rs`` are updated in place. relabelled: the sensors whose
+    ``rs`` was relabelled rather than resampled (step 4), resampled afresh with the first
+    relabelled round's (a relabelled series marks frames outside the sensor's recording too).
 
     Returns (sensor -> transform own frame -> reference frame, sensor -> RigidFit of the fitted
     sensors, sensor -> method, sensor -> bool (n_clean_frames,) the own frames relabelled here).
@@ -367,10 +371,10 @@ def _fit_and_fix_legs(native: dict[str, Skeletons], rs: dict[str, Skeletons], se
         dirty = _leg_swaps_round(native, rs, sensors, transforms, clocks, params, leg_swaps)
         if not dirty:
             break
-        # the relabels act on the native frames; resampling carries them (drop the previous
-        # round's series first: on long sessions they are the bulk of the memory)
-        rs.clear()
-        rs.update(_resample_all(native, sensors, clocks, params.resample.max_gap_s))
+        # the relabels act on the native frames; resampling carries them
+        for s in dirty | (relabelled or set()):  # the others' series are unchanged
+            rs[s] = resample(native[s], native[ref].t_ns, clocks[s], params.resample.max_gap_s, exact=(s == ref))
+        relabelled = None
     return transforms, fits, methods, leg_swaps
 
 
@@ -396,20 +400,32 @@ def _leg_swaps_round(native: dict[str, Skeletons], rs: dict[str, Skeletons], sen
         cons, n_other = _consensus(leg_views, s)
         if n_other < 2:
             continue
-        full = np.full((len(ref_t), len(js), 3), np.nan)
-        full[:, legs] = cons
-        cons_sk = Skeletons.from_positions("consensus", ref_t, full, ref, js)
         t_nat = np.rint(clocks[s].to_reference(native[s].t_ns)).astype(np.int64)
         ident = ClockFit(0, 0.0, int(ref_t[0]) if t0_ns is None else t0_ns, method="assumed")
-        cons_nat = resample(cons_sk, t_nat, ident, params.resample.max_gap_s)
+        cons_nat = np.full((t_nat.size, len(js), 3), np.nan)
+        cons_nat[:, legs] = _legs_at(cons, ref_t, t_nat, ident, params.resample.max_gap_s)
         own = transforms[s].apply(native[s].positions)
-        swap, _dk, _ds = leg_swap_frames(own, native[s].valid, cons_nat.positions, js,
+        swap, _dk, _ds = leg_swap_frames(own, native[s].valid, cons_nat, js,
                                          params.facing.leg_swap_margin_m, params.facing.leg_swap_ratio)
         if swap.any():
             native[s] = relabel(native[s], js.leg_mirror, swap, Correction.LEG_SWAP)
             leg_swaps[s] ^= swap
             dirty.add(s)
     return dirty
+
+
+def _legs_at(cons: np.ndarray, ref_t: np.ndarray, t_ns: np.ndarray, clock: ClockFit, max_gap_s: float) -> np.ndarray:
+    """The consensus legs (float64 (n_ref, n_legs, 3) on the reference times ``ref_t``, NaN where
+    none) at the times ``t_ns`` (int64, reference clock): :func:`.resample.resample` of just
+    those joints (each joint is interpolated on its own, so the values are the same)."""
+    valid = np.isfinite(cons).all(axis=2)
+    geo = frame_geometry(ref_t, clock, t_ns)
+    out = np.empty((t_ns.size, cons.shape[1], 3))
+    brackets = valid_brackets(valid)
+    for c0 in range(0, t_ns.size, _CHUNK):
+        rows = slice(c0, min(t_ns.size, c0 + _CHUNK))
+        out[rows] = interpolate(cons, valid, brackets, geo, max_gap_s * 1e9, rows)[0]
+    return out
 
 
 def _consensus(views: dict[str, tuple[np.ndarray, np.ndarray]], exclude: str) -> tuple[np.ndarray, int]:
