@@ -30,6 +30,7 @@ from kinlog.stages.align.chunked_estimate import (
     fit_subsample,
     oriented,
     read_window,
+    refit_after_leg_swaps,
     resample_onto,
     subsample,
     take,
@@ -100,7 +101,9 @@ class ChunkedAlign:
         rs = fit_subsample(src, plan, sensors, self.mirrored, self.clocks, params.resample.max_gap_s,
                            src.n_frames.get(ref, self.t_ns[ref].size))
         self.relation = _relative_facing(dict(rs), rs, sensors, self.scores, self.mirrored, params, self.given)
-        self.transforms, self.fits, self.methods = fit_all(rs, ref, sensors, params.rigid, self.given, given_method)
+        fitted = fit_all(rs, ref, sensors, params.rigid, self.given, given_method)
+        self.transforms, self.fits, self.methods = refit_after_leg_swaps(rs, sensors, fitted, params, self.given,
+                                                                         given_method)
         self.level_positions = [transformed(rs.pop(s), self.transforms[s], ref).positions for s in sensors]
         self.leg_swaps = {s: np.zeros(self.t_ns[s].size, dtype=bool) for s in sensors}
         self.tallies = {s: Tally() for s in sensors}

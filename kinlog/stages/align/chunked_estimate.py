@@ -17,9 +17,9 @@ from passes over time chunks that keep only what the estimators need:
 3. **fit subsample**: every k-th reference frame with every sensor resampled onto it (given
    the clocks, resampling is local: exactly the whole session's values there); the relative
    mirror check and the rigid transforms are fitted on it (:func:`.transforms.fit_all`, which
-   keeps at most ``rigid.max_pairs`` pairs anyway). Unlike the whole-session path the
-   transforms are not refitted after the leg swaps align finds (those are fixed per chunk
-   when applying).
+   keeps at most ``rigid.max_pairs`` pairs anyway), then refitted after rounds of leg-swap
+   checks on the same subsample (on the reference's frames, where the whole session checks
+   each sensor's own frames; the leg swaps written are found per chunk when applying).
 
 Memory: bounded by the longest chunk (``max(chunk_s, global_span_s)`` plus overlap) and the
 subsamples, plus the timestamps.
@@ -35,13 +35,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinlog.errors import EmptyInputError, SchemaError, StageError
-from kinlog.stages.align.facing import relabel
+from kinlog.stages.align.facing import leg_joints, leg_swap_frames, relabel
 from kinlog.stages.align.params import AlignParams
 from kinlog.stages.align.reference import ReferenceChoice
 from kinlog.stages.align.resample import resample
+from kinlog.stages.align.rigid import RigidFit
 from kinlog.stages.align.timesync import ClockFit, WindowSpan, estimate_clock, fit_offsets
+from kinlog.stages.align.transforms import fit_all
 from kinlog.stages.chunks import Chunk, plan_chunks
-from kinlog.types import Calibration, Correction, Reason, Skeletons, TrackingState
+from kinlog.types import Calibration, Correction, Reason, RigidTransform, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
 
@@ -265,3 +267,41 @@ def choose(sub: Subsample, reference: str, calibrations: dict[str, Calibration] 
     from kinlog.stages.align.session import _reference_choice
 
     return _reference_choice(sub.frames, reference, calibrations)
+
+
+def refit_after_leg_swaps(rs: dict[str, Skeletons], sensors: list[str], fitted: tuple[dict, dict, dict],
+                          params: AlignParams, given: dict[str, RigidTransform], given_method: dict[str, str],
+                          ) -> tuple[dict[str, RigidTransform], dict[str, RigidFit], dict[str, str]]:
+    """The whole-session path's refits after its leg-swap rounds, on the fit subsample: each
+    sensor's legs (in the reference frame) against the other sensors' consensus at the same
+    reference frames (:func:`.facing.leg_swap_frames`), the swapped frames relabelled in ``rs``
+    (in place) and the sensors that changed refitted. fitted: (transforms, fits, methods) of
+    :func:`.transforms.fit_all`; returns them after the rounds."""
+    from kinlog.stages.align.session import _consensus
+
+    transforms, fits, methods = fitted
+    ref = sensors[0]
+    fp = params.facing
+    js = rs[ref].joint_set
+    legs = leg_joints(js)
+    rounds = fp.leg_swap_rounds if fp.detect_leg_swaps and len(sensors) >= 3 else 0
+    for _ in range(rounds):
+        views = {s: (transforms[s].apply(rs[s].positions[:, legs]), rs[s].valid[:, legs]) for s in sensors}
+        dirty: set[str] = set()
+        for s in sensors:
+            cons, n_other = _consensus(views, s)
+            if n_other < 2:
+                continue
+            full = np.full(rs[s].positions.shape, np.nan)
+            full[:, legs] = cons
+            swap = leg_swap_frames(transforms[s].apply(rs[s].positions), rs[s].valid, full, js, fp.leg_swap_margin_m,
+                                   fp.leg_swap_ratio)[0]
+            if swap.any():
+                rs[s] = relabel(rs[s], js.leg_mirror, swap, Correction.LEG_SWAP)
+                dirty.add(s)
+        if not dirty:
+            break
+        keep = {} if ref in dirty else {s: (transforms[s], fits[s], methods[s]) for s in fits
+                                        if s not in dirty and "-via:" not in methods[s]}
+        transforms, fits, methods = fit_all(rs, ref, sensors, params.rigid, given, given_method, keep)
+    return transforms, fits, methods

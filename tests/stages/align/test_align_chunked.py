@@ -3,8 +3,8 @@
 Apply-only parts (the session's own clocks and transforms given: the re-align) agree with the
 whole session to 1e-9 m with equal flags; estimated parts within the tolerances stated in
 docs/align.md ("Long sessions"), measured on simulated 48 s sessions with 12 s chunks and 15 s
-clock chunks (the largest differences seen over six sessions of four rigs: clock 1.7 ms,
-rotation 0.1 deg, translation 6 mm); memory: what is read and kept is bounded by the chunk,
+clock chunks (the largest differences seen over six sessions of four rigs: clock offset 1.7 ms,
+drift 39 ppm, rotation 0.037 deg, translation 2 mm); memory: what is read and kept is bounded by the chunk,
 shown by counting frames.
 """
 
@@ -30,9 +30,9 @@ pytestmark = pytest.mark.slow  # simulated sessions through clean and align
 FIELDS = ("t_ns", "positions", "valid", "reason", "state", "correction", "body_id")
 # tolerances of the estimated parts, chunked vs whole (48 s session, 12 s chunks, 15 s clock chunks)
 CLOCK_MS = 3.0  # the two clock maps anywhere in the session
-ROT_DEG = 0.25
-TRANS_MM = 10.0
-POS_MEDIAN_MM = 5.0  # median distance between the two aligned outputs' joints (far4: 2.3 mm seen)
+ROT_DEG = 0.1
+TRANS_MM = 5.0
+POS_MEDIAN_MM = 3.0  # median distance between the two aligned outputs' joints
 
 
 def _session(rig: str, seed: int, seconds: float = 48.0) -> tuple[sim_mod.SimResult, dict[str, Skeletons]]:
