@@ -17,6 +17,7 @@ from kinlog.tasks.align import run_align
 from kinlog.tasks.clean import run_clean
 from kinlog.tasks.realign import run_realign
 from kinlog.tasks.simulate import run_simulate
+from tests.stages.align.test_align_chunked import assert_same_series
 
 pytestmark = pytest.mark.slow  # a simulated session through clean and four aligns
 
@@ -70,12 +71,7 @@ def test_realign_in_chunks_equals_whole(session: Path) -> None:
     aw, ac = read_skeletons(whole, "aligned"), read_skeletons(chunked, "aligned")
     assert set(aw) == set(ac)
     for s, w in aw.items():
-        c = ac[s]
-        assert np.array_equal(w.t_ns, c.t_ns)
-        for k in ("valid", "reason", "state", "correction", "body_id"):
-            assert np.array_equal(getattr(w, k), getattr(c, k)), (s, k)
-        assert np.array_equal(np.isnan(w.positions), np.isnan(c.positions))
-        assert np.nanmax(np.abs(w.positions - c.positions)) <= 1e-9, s
+        assert_same_series(ac[s], w)
     kw, kc = read_calibrations(whole), read_calibrations(chunked)
     for s in kw:
         assert kw[s].clock_offset_ns == kc[s].clock_offset_ns and kw[s].mirrored == kc[s].mirrored

@@ -277,7 +277,7 @@ def refit_after_leg_swaps(rs: dict[str, Skeletons], sensors: list[str], fitted: 
     reference frames (:func:`.facing.leg_swap_frames`), the swapped frames relabelled in ``rs``
     (in place) and the sensors that changed refitted. fitted: (transforms, fits, methods) of
     :func:`.transforms.fit_all`; returns them after the rounds."""
-    from kinlog.stages.align.session import _consensus
+    from kinlog.stages.align.session import leg_consensus
 
     transforms, fits, methods = fitted
     ref = sensors[0]
@@ -286,12 +286,8 @@ def refit_after_leg_swaps(rs: dict[str, Skeletons], sensors: list[str], fitted: 
     legs = leg_joints(js)
     rounds = fp.leg_swap_rounds if fp.detect_leg_swaps and len(sensors) >= 3 else 0
     for _ in range(rounds):
-        views = {s: (transforms[s].apply(rs[s].positions[:, legs]), rs[s].valid[:, legs]) for s in sensors}
         dirty: set[str] = set()
-        for s in sensors:
-            cons, n_other = _consensus(views, s)
-            if n_other < 2:
-                continue
+        for s, cons in leg_consensus(rs, sensors, transforms, legs):
             full = np.full(rs[s].positions.shape, np.nan)
             full[:, legs] = cons
             swap = leg_swap_frames(transforms[s].apply(rs[s].positions), rs[s].valid, full, js, fp.leg_swap_margin_m,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -393,13 +394,8 @@ def _leg_swaps_round(native: dict[str, Skeletons], rs: dict[str, Skeletons], sen
     js = native[ref].joint_set
     ref_t = native[ref].t_ns
     legs = np.flatnonzero(js.leg_mirror != np.arange(len(js)))
-    # only the legs are compared: transform just those (long sessions: memory)
-    leg_views = {s: (transforms[s].apply(rs[s].positions[:, legs]), rs[s].valid[:, legs]) for s in sensors}
     dirty: set[str] = set()
-    for s in sensors:
-        cons, n_other = _consensus(leg_views, s)
-        if n_other < 2:
-            continue
+    for s, cons in leg_consensus(rs, sensors, transforms, legs):
         t_nat = np.rint(clocks[s].to_reference(native[s].t_ns)).astype(np.int64)
         ident = ClockFit(0, 0.0, int(ref_t[0]) if t0_ns is None else t0_ns, method="assumed")
         cons_nat = np.full((t_nat.size, len(js), 3), np.nan)
@@ -412,6 +408,19 @@ def _leg_swaps_round(native: dict[str, Skeletons], rs: dict[str, Skeletons], sen
             leg_swaps[s] ^= swap
             dirty.add(s)
     return dirty
+
+
+def leg_consensus(rs: dict[str, Skeletons], sensors: list[str], transforms: dict[str, RigidTransform],
+                  legs: np.ndarray) -> Iterator[tuple[str, np.ndarray]]:
+    """(sensor, the other sensors' consensus of the leg joints ``legs`` float64 (n_ref, n_legs, 3)
+    in the reference frame) for each sensor with at least two others (:func:`_consensus`), all
+    from the series ``rs`` as they are when the first is asked for."""
+    # only the legs are compared: transform just those (long sessions: memory)
+    views = {s: (transforms[s].apply(rs[s].positions[:, legs]), rs[s].valid[:, legs]) for s in sensors}
+    for s in sensors:
+        cons, n_other = _consensus(views, s)
+        if n_other >= 2:
+            yield s, cons
 
 
 def _legs_at(cons: np.ndarray, ref_t: np.ndarray, t_ns: np.ndarray, clock: ClockFit, max_gap_s: float) -> np.ndarray:

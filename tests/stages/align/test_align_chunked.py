@@ -63,6 +63,15 @@ def run_chunked(clean: dict[str, Skeletons], params: AlignParams, **kw: object):
     return ca, ca.result(), {s: concat(p, p[0]) for s, p in parts.items()}
 
 
+def assert_same_series(c: Skeletons, w: Skeletons) -> None:
+    """The same frames, flags and missing joints, positions within 1e-9 m."""
+    assert np.array_equal(c.t_ns, w.t_ns)
+    for k in ("valid", "reason", "state", "correction", "body_id"):
+        assert np.array_equal(getattr(c, k), getattr(w, k)), (c.sensor, k)
+    assert np.array_equal(np.isnan(c.positions), np.isnan(w.positions))
+    assert np.nanmax(np.abs(c.positions - w.positions)) <= 1e-9, c.sensor
+
+
 @pytest.fixture(scope="module")
 def paper() -> tuple[sim_mod.SimResult, dict[str, Skeletons]]:
     return _session("paper", 5)
@@ -78,12 +87,7 @@ def test_realign_in_chunks_equals_whole(paper) -> None:
     assert len(ca.plan) == 4
     assert res.reference == whole.reference
     for s, w in whole.aligned.items():
-        c = aligned[s]
-        assert np.array_equal(c.t_ns, w.t_ns)
-        for k in ("valid", "reason", "state", "correction", "body_id"):
-            assert np.array_equal(getattr(c, k), getattr(w, k)), (s, k)
-        assert np.array_equal(np.isnan(c.positions), np.isnan(w.positions))
-        assert np.nanmax(np.abs(c.positions - w.positions)) <= 1e-9, s
+        assert_same_series(aligned[s], w)
         assert np.array_equal(res.leg_swaps[s], whole.leg_swaps[s])
         a, b = res.summary["sensors"][s], whole.summary["sensors"][s]
         for key in ("frames_in", "dropped_frames", "leg_swaps_align", "interpolated_frames", "gap_joint_frames",
