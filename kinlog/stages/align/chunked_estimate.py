@@ -157,7 +157,7 @@ def estimate_clocks(src: Source, sensors: list[str], mirrored: dict[str, bool], 
     del first
     pooled = {s: _core_windows(c, chunks[0]) for s, c in clocks.items() if c.method == "xcorr"}
     ts = params.timesync
-    for ch in chunks[1:]:
+    for ch in chunks[1:] if pooled else ():  # given or assumed clocks: nothing more to read
         data = oriented(src.read(ch.window), mirrored)
         for s in pooled:
             if data[s].n_frames < 2 or data[ref].n_frames < 2:
