@@ -34,10 +34,10 @@ def clean_source(rec: Recording) -> Source:
 
 def wants_chunks(rec: Recording, params: AlignParams) -> bool:
     """Whether ``rec``'s cleaned session spans more than one chunk of ``params.chunk_s``."""
-    if params.chunk_s <= 0 or not rec.sensors("clean"):
-        return False
-    src = clean_source(rec)
-    return src.end_ns > src.start_ns and is_chunked(src.start_ns, src.end_ns, params.chunk_s)
+    chans = {s: rec.channels[codec.stage_topic("clean", s)] for s in rec.sensors("clean")}
+    chans = {s: c for s, c in chans.items() if c.count}
+    return is_chunked({s: c.start_ns for s, c in chans.items()}, {s: c.end_ns for s, c in chans.items()},
+                      params.chunk_s)
 
 
 def align_in_chunks(rec: Recording, out_path: str | Path, params: AlignParams, provenance_of: Any, *,

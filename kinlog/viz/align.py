@@ -107,9 +107,11 @@ class ChunkedAlignLog:
         out = self.out
         for i, s in enumerate(self.ca.sensors):
             a = co.aligned[s]
+            if a.n_frames == 0:  # the reference saw nothing in this chunk
+                continue
             cid = out.sensor_class(s, i)
             out.send_skeletons(out.entity(s), a.t_ns, self.level.apply(a.positions), a.valid, cid)
-            if s != self.ca.reference and a.n_frames:
+            if s != self.ca.reference:
                 out.send_scalars(out.entity("residuals", s), a.t_ns, co.residual_rms_m[s] * 1e3,
                                  sensor_color(cid), s)
 

@@ -77,6 +77,7 @@ def take(sk: Skeletons, rows: np.ndarray | slice) -> Skeletons:
 def concat(parts: list[Skeletons], like: Skeletons) -> Skeletons:
     """The frames of ``parts`` (one sensor, in time order) as one series (``like``: an empty
     or any part, for the names and joint set when there are none)."""
+    parts = [p for p in parts if p.n_frames]  # a window without frames of a sensor has no joint set of its own
     if not parts:
         return take(like, slice(0, 0))
     return parts[0].with_(**{k: np.concatenate([getattr(p, k) for p in parts])
@@ -112,7 +113,8 @@ def subsample(src: Source, chunks: list[Chunk]) -> Subsample:
             first = (-done) % k  # every k-th frame of the whole session
             parts.setdefault(s, []).append(take(sk, slice(first, None, k)))
             times.setdefault(s, []).append(sk.t_ns.copy())
-            like.setdefault(s, sk)
+            if sk.n_frames or s not in like:
+                like[s] = like[s] if s in like and like[s].n_frames else sk
     if not parts:
         raise EmptyInputError("align: no sensors to align")
     frames = {s: concat(p, like[s]) for s, p in parts.items()}
@@ -130,9 +132,17 @@ def subsample(src: Source, chunks: list[Chunk]) -> Subsample:
 
 
 def oriented(data: dict[str, Skeletons], mirrored: dict[str, bool]) -> dict[str, Skeletons]:
-    """The sensors with the mirrored ones relabelled (``js.mirror``)."""
-    return {s: relabel(sk, sk.joint_set.mirror, None, Correction.MIRRORED) if mirrored.get(s) else sk
-            for s, sk in data.items()}
+    """The sensors with the mirrored ones relabelled (``js.mirror``); a sensor without frames in
+    the window gets the others' joint set (a reader cannot know it from no frames)."""
+    js = next((sk.joint_set for sk in data.values() if sk.n_frames), None)
+    out = {}
+    for s, sk in data.items():
+        if sk.n_frames == 0 and js is not None and sk.joint_set.name != js.name:
+            n = len(js)
+            sk = sk.with_(positions=np.zeros((0, n, 3)), valid=np.zeros((0, n), dtype=bool),
+                          reason=np.zeros((0, n), dtype=np.uint8), state=np.zeros((0, n), dtype=np.uint8), joint_set=js)
+        out[s] = relabel(sk, sk.joint_set.mirror, None, Correction.MIRRORED) if mirrored.get(s) else sk
+    return out
 
 
 def clock_chunks(src: Source, params: AlignParams) -> list[Chunk]:
