@@ -276,6 +276,10 @@ class FuseParams(Params):
             (1 mm)^2, below any real Kinect noise.
         foxglove: an output option, not used by the stage: also write the ``/foxglove/scene``
             and ``/foxglove/tf`` channels into fused.mcap (``kinlog.viz.foxglove``).
+        chunk_s: seconds of log time fused at once (0 = the whole session): a longer session
+            is read, fused and written a chunk at a time with the overlap its method needs, so
+            memory does not grow with its length (``kinlog.stages.fuse.chunked``); its frames
+            equal a whole-session run's to rounding. A session no longer is one chunk.
     """
 
     _section = "fuse"
@@ -288,6 +292,7 @@ class FuseParams(Params):
     kalman: KalmanParams = param(factory=KalmanParams)
     confidence: ConfidenceParams = param(factory=ConfidenceParams)
     foxglove: bool = True
+    chunk_s: float = param(120.0, _NONNEG)
 
 
     @classmethod

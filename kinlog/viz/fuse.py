@@ -23,12 +23,12 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from kinlog.joints import has_joint, joint_name
+from kinlog.joints import JointSet, has_joint, joint_name
 from kinlog.stages.fuse import FuseResult
 from kinlog.types import Calibration, Reason, Skeletons
 from kinlog.viz.align import log_sensor_pose
 from kinlog.viz.blueprint import LEVEL_EYE, VIEW_CONTENTS
-from kinlog.viz.level import camera_up_axes, estimate_level
+from kinlog.viz.level import Level, camera_up_axes, estimate_level
 from kinlog.viz.rr import FUSED_CLASS, TIMELINE, RrdOut, sensor_color
 from kinlog.viz.session import SessionInfo
 
@@ -40,33 +40,66 @@ def write_fuse_rrd(path: str | Path, session_id: str, aligned: dict[str, Skeleto
                    key_joints: tuple[str, ...] = KEY_JOINTS, session: SessionInfo | None = None,
                    calibrations: dict[str, Calibration] | None = None) -> None:
     """Write ``fused.rrd`` (see the module docstring for the entities)."""
-    fused = res.fused
-    js = fused.joint_set
-    t = fused.t_ns
+    js = res.fused.joint_set
     level = estimate_level([sk.positions for sk in aligned.values()], list(js.joints), camera_up_axes(calibrations))
     with RrdOut(path, session_id, "fused", session) as out:
-        out.log_topology(js, list(aligned))
-        out.log_view_coordinates(out.prefix, rr.ViewCoordinates.LUF)
+        rrd = FuseRrd(out, js, level, key_joints, calibrations)
+        rrd.add(aligned, res)
+        rrd.finish()
+
+
+class FuseRrd:
+    """``fused.rrd`` written a time chunk at a time (:meth:`add` per chunk, in time order, then
+    :meth:`finish`) into an open RrdOut; one :meth:`add` of the whole session is
+    :func:`write_fuse_rrd`. ``level``: the levelled frame of every chunk (one estimate)."""
+
+    def __init__(self, out: RrdOut, js: JointSet, level: Level, key_joints: tuple[str, ...] = KEY_JOINTS,
+                 calibrations: dict[str, Calibration] | None = None) -> None:
+        self.out, self.js, self.level, self.calibrations = out, js, level, calibrations
+        self.names = [joint_name(js, j) for j in key_joints if has_joint(js, j)]
+        self._first = True
+
+    def add(self, aligned: dict[str, Skeletons], res: FuseResult) -> None:
+        """One chunk: ``res`` (its core frames) and the aligned input it was fused from (its
+        frames outside ``res``'s time span are not drawn)."""
+        out, level, fused, js = self.out, self.level, res.fused, self.js
+        t = fused.t_ns
+        if self._first:
+            out.log_topology(js, list(aligned))
+            out.log_view_coordinates(out.prefix, rr.ViewCoordinates.LUF)
         out.send_skeletons(out.entity("body"), t, level.apply(fused.positions), fused.valid, FUSED_CLASS,
                            radius=FUSED_RADIUS)
         for i, (s, sk) in enumerate(aligned.items()):
             cid = out.sensor_class(s, i)
-            if calibrations and s in calibrations:
-                log_sensor_pose(out, out.entity("sensors", s), calibrations[s], level, sensor_color(cid))
+            if self._first and self.calibrations and s in self.calibrations:
+                log_sensor_pose(out, out.entity("sensors", s), self.calibrations[s], level, sensor_color(cid))
             rej = res.cross_view[:, i]
             if rej.any():
+                rows = _rows_of(sk.t_ns, t)
                 reason = np.where(rej, np.uint8(Reason.CROSS_VIEW), np.uint8(Reason.OK))
-                out.send_rejected(out.entity("cross_view", s), sk.t_ns, level.apply(sk.positions), reason, radius=0.025)
-        names = [joint_name(js, j) for j in key_joints if has_joint(js, j)]
+                out.send_rejected(out.entity("cross_view", s), sk.t_ns[rows], level.apply(sk.positions[rows]), reason,
+                                  radius=0.025)
         w = res.weights
-        for jn in names:
+        for jn in self.names:
             j = js.joints.index(jn)
             for i, s in enumerate(w.sensors):
                 col = sensor_color(out.sensor_class(s, i))
                 out.send_scalars(out.entity("weights", jn, s), t, w.weights[:, i, j], col, s)
                 out.send_scalars(out.entity("variance", jn, s), t, w.variances[:, i, j], col, s)
         out.send_scalars(out.entity("n_sensors"), t, res.n_sensors.mean(axis=1).astype(np.float64))
-        out.rec.send_blueprint(stage_blueprint(names), make_active=False, make_default=True)
+        self._first = False
+
+    def finish(self) -> None:
+        """The default blueprint (after the last chunk)."""
+        self.out.rec.send_blueprint(stage_blueprint(self.names), make_active=False, make_default=True)
+
+
+def _rows_of(t_all: np.ndarray, t_core: np.ndarray) -> slice:
+    """The rows of a sorted time axis ``t_all`` that are the (contiguous) times ``t_core``."""
+    if t_core.size == t_all.size:
+        return slice(None)
+    a = int(np.searchsorted(t_all, t_core[0], "left")) if t_core.size else 0
+    return slice(a, a + t_core.size)
 
 
 def stage_blueprint(joints: list[str]) -> rrb.Blueprint:
@@ -80,3 +113,30 @@ def stage_blueprint(joints: list[str]) -> rrb.Blueprint:
         rrb.TimePanel(timeline=TIMELINE),
         collapse_panels=True,
     )
+
+
+class FoxgloveChunks:
+    """``/foxglove/scene`` and ``/foxglove/tf`` written into an open ``kinlog.io.McapOut`` a
+    time chunk at a time (the transforms once, at the first scene's time), all in one levelled
+    frame ``level`` (:func:`kinlog.viz.foxglove.write_channels` for a whole session)."""
+
+    def __init__(self, out: object, calibrations: dict[str, Calibration], level: Level, bones: np.ndarray) -> None:
+        from kinlog.viz import foxglove as fx
+
+        self.fx, self.out, self.calibrations, self.level, self.bones = fx, out, calibrations, level, bones
+        self.status = "written" if fx.available() else fx.NOT_INSTALLED
+        self._tf = False
+
+    def add(self, skeletons: list[object]) -> None:
+        """One chunk's ``kinlog.viz.foxglove.SceneSkeleton``s."""
+        if self.status != "written" or not skeletons:
+            return
+        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+        fx, out = self.fx, self.out
+        scene = fx.scene_bytes(skeletons, self.bones, self.level)
+        if scene:
+            out.write(fx.SCENE_TOPIC, scene, SceneUpdate)  # type: ignore[attr-defined]
+            if not self._tf:
+                out.write(fx.TF_TOPIC, fx.frame_transforms(self.calibrations, self.level, scene[0][0]))  # type: ignore[attr-defined]
+                self._tf = True

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -12,6 +12,7 @@ from kinlog.errors import EmptyInputError, StageError
 from kinlog.joints import JointSet
 from kinlog.stages.fuse import methods as m
 from kinlog.stages.fuse import registry
+from kinlog.stages.fuse.carry import Carry
 from kinlog.stages.fuse.consensus import cross_view_check
 from kinlog.stages.fuse.params import CvSmootherParams, FuseParams
 from kinlog.stages.fuse.smoother import CvSetup
@@ -46,7 +47,9 @@ class FuseResult:
 
 @dataclass(frozen=True, eq=False)
 class Stacked:
-    """The aligned inputs as one array set (see :mod:`methods` for the shapes)."""
+    """The aligned inputs as one array set (see :mod:`methods` for the shapes). ``carry``: set
+    when the arrays are one time chunk of a session (:class:`~kinlog.stages.fuse.carry.Carry`:
+    where they start, which frames are the chunk's own, the state the methods carry on)."""
 
     sensors: tuple[str, ...]
     t_ns: np.ndarray
@@ -55,6 +58,11 @@ class Stacked:
     state: np.ndarray
     frame: str
     joint_set: JointSet
+    carry: Carry | None = None
+
+    def rows(self, r: slice) -> Stacked:
+        """The frames ``r`` (views), without a carry."""
+        return replace(self, t_ns=self.t_ns[r], x=self.x[r], valid=self.valid[r], state=self.state[r], carry=None)
 
 
 def stack(aligned: dict[str, Skeletons]) -> Stacked:
@@ -113,7 +121,8 @@ def fused_state(state: np.ndarray, w: np.ndarray, ambiguous: np.ndarray) -> np.n
 
 
 def fuse_stacked(st: Stacked, p: FuseParams, *, centered: bool | None = None) -> FuseResult:
-    """:func:`fuse` on already stacked arrays (used by the leave-one-out and the benchmarks)."""
+    """:func:`fuse` on already stacked arrays (used by the leave-one-out, the benchmarks and the
+    time chunks: with ``st.carry`` the result holds the chunk's core frames only)."""
     f, s, j = st.valid.shape
     method = registry.get(p.method)
     if method.uses_consensus(p):
@@ -124,6 +133,11 @@ def fuse_stacked(st: Stacked, p: FuseParams, *, centered: bool | None = None) ->
     var, raw_w, n_floored = method.estimate(st, valid, p, centered)
     fused, w, n = m.combine(st.x, valid, raw_w)
     fused, var = method.finish(st, valid, fused, w, n, var, p, centered)
+    if st.carry is not None:  # a time chunk: its own frames only
+        c = st.carry.core
+        st, fused, var, w, n, rejected, ambiguous = (st.rows(c), fused[c], var[c], w[c], n[c], rejected[c],
+                                                     ambiguous[c])
+        f = st.t_ns.shape[0]
     ok = n > 0
     fused[~ok] = np.nan
     sk = Skeletons(

@@ -87,7 +87,8 @@ def confidence_weights(state: np.ndarray, p: ConfidenceParams) -> np.ndarray:
 
 # -- the paper's AWF (eqs. 6, 17-19) -----------------------------------------------------
 
-def awf_paper_variances(x: np.ndarray, valid: np.ndarray, floor: float) -> tuple[np.ndarray, int]:
+def awf_paper_variances(x: np.ndarray, valid: np.ndarray, floor: float, *, state: dict | None = None,
+                        count: slice = slice(None)) -> tuple[np.ndarray, int]:
     """The paper's estimator, exactly as written, per joint.
 
     ``R_ii(k) = (1/m) sum_{t<=k, P_i(t) valid} P_i(t).P_i(t)`` (eq. 17),
@@ -97,20 +98,31 @@ def awf_paper_variances(x: np.ndarray, valid: np.ndarray, floor: float) -> tuple
     the products are dot products (per-axis products summed), so sigma_i^2 is the 3-D variance.
     Outliers (invalid samples) are the paper's zeros: left out of the sums and counts.
 
+    ``state`` (a chunked run): the four running sums (m, R_ii sum, l, R_ij sum) at the frame
+    before ``x[0]`` under key ``"sums"`` (absent: the session start); replaced by the sums at the
+    last frame. The sums are sequential additions either way, so a session fused chunk after
+    chunk gives the same floats as one fused whole. ``count``: the frames whose floored
+    variances are counted.
+
     Returns:
         (variances (f, s, j), NaN where undefined; floored below ``floor`` (counted)).
     """
     f, s, j, _ = x.shape
     xz = np.where(valid[..., None], x, 0.0)
-    m = np.cumsum(valid, axis=0, dtype=np.float64)
-    rii = np.cumsum(np.sum(xz * xz, axis=-1), axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rii = rii / m
     a, b = pairs(s)
     both = valid[:, a] & valid[:, b]
-    l = np.cumsum(both, axis=0, dtype=np.float64)  # noqa: E741 (the paper's l)
-    rij = np.cumsum(np.sum(xz[:, a] * xz[:, b], axis=-1), axis=0)
+    terms = (valid.astype(np.float64), np.sum(xz * xz, axis=-1), both.astype(np.float64),
+             np.sum(xz[:, a] * xz[:, b], axis=-1))
+    prev = state.get("sums") if state is not None else None
+    if prev is None:
+        sums = [np.cumsum(t, axis=0) for t in terms]
+    else:  # the previous chunk's last sums as the first addend: the same sequential additions
+        sums = [np.cumsum(np.concatenate([p0[None], t]), axis=0)[1:] for t, p0 in zip(terms, prev, strict=True)]
+    if state is not None and f:
+        state["sums"] = [c[-1].copy() for c in sums]
+    m, rii, l, rij = sums  # noqa: E741 (the paper's l)
     with np.errstate(invalid="ignore", divide="ignore"):
+        rii = rii / m
         rij = rij / l  # (f, pairs, j), NaN/inf-free where l > 0
     defined = l > 0
     rsum = np.zeros((f, s, j))
@@ -124,12 +136,13 @@ def awf_paper_variances(x: np.ndarray, valid: np.ndarray, floor: float) -> tuple
     with np.errstate(invalid="ignore", divide="ignore"):
         var = rii - rsum / rcnt
     var[(m == 0) | (rcnt == 0)] = np.nan
-    return _floor(var, valid, floor)
+    return _floor(var, valid, floor, count)
 
 
-def _floor(var: np.ndarray, valid: np.ndarray, floor: float) -> tuple[np.ndarray, int]:
+def _floor(var: np.ndarray, valid: np.ndarray, floor: float, count: slice = slice(None)) -> tuple[np.ndarray, int]:
+    """Variances below ``floor`` raised to it; the number of valid ones among the frames ``count``."""
     low = np.isfinite(var) & (var < floor)
-    n = int(np.count_nonzero(low & valid))
+    n = int(np.count_nonzero(low[count] & valid[count]))
     return np.where(low, floor, var), n
 
 
@@ -317,8 +330,12 @@ def shrink_to_mean(var: np.ndarray, counts: np.ndarray, n_sensors: int, n0: floa
 
 def pairwise_variances(
     x: np.ndarray, valid: np.ndarray, p: PairwiseVarianceParams, floor: float, *, centered: bool | None = None,
+    start: int = 0, count: slice = slice(None),
 ) -> tuple[np.ndarray, int]:
     """Windowed pairwise-difference variances per sensor and joint (before the state inflation).
+
+    ``start``: the session index of frame 0 (a time chunk; the block updates keep the session's
+    phase); ``count``: the frames whose floored variances are counted.
 
     Returns:
         (variances (f, s, j) m^2 floored, number of valid joint-frames floored).
@@ -329,9 +346,11 @@ def pairwise_variances(
     if centered or p.update_every <= 1:
         csum = running_sums(mom)
         var = window_variances(window_sums(csum, p.window_frames, centered), s, p)
+    elif start:
+        var = block_variances_from(mom, s, p, start)
     else:
         var = block_variances(mom, s, p)
-    return _floor(var, valid, floor)
+    return _floor(var, valid, floor, count)
 
 
 def block_windows(p: PairwiseVarianceParams) -> tuple[int, int]:
@@ -368,6 +387,34 @@ def block_variances(mom: np.ndarray, n_sensors: int, p: PairwiseVarianceParams) 
     vb = np.concatenate(est)
     t = np.arange(w, f)
     out[w:] = vb[(t + 1) // d - wb]
+    return out
+
+
+def block_variances_from(mom: np.ndarray, n_sensors: int, p: PairwiseVarianceParams, start: int) -> np.ndarray:
+    """:func:`block_variances` for frames that begin at session frame ``start`` > 0 (a time chunk).
+
+    A frame t uses the window of the ``w / D`` whole session blocks (blocks of D frames from the
+    session's frame 0) that end at the last block end at or before t, as in the whole session;
+    a frame whose window starts before ``mom[0]`` (the chunk's lead, which the caller reads long
+    enough and discards) gets the growing window from ``mom[0]`` instead. Returns (f, s, j)."""
+    d, wb = block_windows(p)
+    f = mom.shape[0]
+    b0 = (-start) % d  # first frame of a whole block
+    nb = max((f - b0) // d, 0)
+    g1 = (start + np.arange(f) + 1) // d - (start + b0) // d  # blocks ending by each frame
+    has = g1 >= wb
+    h = int(np.argmax(has)) if has.any() else f
+    out = np.empty((f, n_sensors, mom.shape[-1]))
+    if h:
+        out[:h] = window_variances(running_sums(mom[:h])[1:], n_sensors, p)
+    if h < f:
+        blocks = mom[b0:b0 + nb * d:d].copy()
+        for i in range(1, d):
+            blocks += mom[b0 + i:b0 + nb * d:d]
+        bcs = running_sums(blocks)  # (nb + 1, ...)
+        ib = np.arange(wb, nb + 1)
+        est = window_variances(bcs[ib] - bcs[ib - wb], n_sensors, p)
+        out[h:] = est[g1[h:] - wb]
     return out
 
 
@@ -538,22 +585,26 @@ class KalmanState:
         return out
 
 
-def kalman_fuse(t_ns: np.ndarray, x: np.ndarray, valid: np.ndarray, p: KalmanParams) -> np.ndarray:
+def kalman_fuse(t_ns: np.ndarray, x: np.ndarray, valid: np.ndarray, p: KalmanParams,
+                state: KalmanState | None = None) -> np.ndarray:
     """Forward (causal) filter over the whole series. Returns fused (f, j, 3).
 
     The per-frame measurements and track restarts are computed for all frames at once (the
-    same arithmetic as :meth:`KalmanState.step`); only the recursion loops over frames."""
+    same arithmetic as :meth:`KalmanState.step`); only the recursion loops over frames.
+    ``state``: the filter after the frame before ``t_ns[0]`` (a time chunk: the previous
+    chunk's), advanced in place to the last frame; None = a fresh filter (the session start)."""
     f, j = x.shape[0], x.shape[2]
     seen, z, r = kalman_measurements(x, valid, p.meas_var_m2)
     t = np.asarray(t_ns, dtype=np.int64)
-    never = np.iinfo(np.int64).min // 2
-    last = np.maximum.accumulate(np.where(seen, t[:, None], never), axis=0)
-    before = np.vstack([np.full((1, j), never, dtype=np.int64), last[:-1]])
-    restart = seen & ((t[:, None] - before) * 1e-9 > p.max_gap_s)
-    dts = np.concatenate([[0.0], np.diff(t) * 1e-9])
-    ks = KalmanState(j, p)
+    ks = KalmanState(j, p) if state is None else state
+    last = np.maximum.accumulate(np.vstack([ks.last_seen[None], np.where(seen, t[:, None], ks.last_seen)]), axis=0)
+    restart = seen & ((t[:, None] - last[:-1]) * 1e-9 > p.max_gap_s)
+    dts = np.diff(t, prepend=t[:1] if ks.t_prev is None or not f else np.int64(ks.t_prev)) * 1e-9
     out = np.empty((f, j, 3))
     for k in range(f):
         out[k] = ks.advance(float(dts[k]), seen[k], restart[k], z[k], r[k])
+    if f:
+        ks.last_seen = last[-1].copy()
+        ks.t_prev = int(t[-1])
     out[~seen] = np.nan
     return out

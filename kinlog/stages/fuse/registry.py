@@ -68,6 +68,11 @@ class FusionMethod(Protocol):
 
     Shapes (``f`` frames, ``s`` sensors, ``j`` joints): variances and weights (f, s, j), variances
     in m^2 (3-D: summed over axes), NaN where the method has none; fused (f, j, 3) metres.
+
+    Time chunks (optional member, :func:`overlap`): ``overlap(p) -> (lead, trail) | None``, the
+    frames before and after a chunk's own frames that a chunk is read with so that its frames come
+    out as in a whole-session run (what a method accumulates from the session start it carries
+    through ``Stacked.carry`` instead). A method without it, or returning None, is fused whole.
     """
 
     @property
@@ -172,3 +177,10 @@ def streaming_names() -> tuple[str, ...]:
     """The registered methods that have a streaming form."""
     _load_builtins()
     return tuple(k for k, v in _METHODS.items() if v.streaming)
+
+
+def overlap(name: str, p: FuseParams) -> tuple[int, int] | None:
+    """(lead, trail) frames the method ``name`` needs around a time chunk, or None: the method
+    does not declare its overlap and is fused over the whole session at once."""
+    fn = getattr(get(name), "overlap", None)
+    return fn(p) if callable(fn) else None

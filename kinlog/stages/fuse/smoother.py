@@ -38,9 +38,11 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 from itertools import pairwise
+from typing import Any
 
 import numpy as np
 
+from kinlog.errors import StageError
 from kinlog.stages.fuse.methods import window_sums
 from kinlog.stages.fuse.params import CvSmootherParams
 
@@ -337,20 +339,49 @@ def quantize_lam(lam: np.ndarray, steps_per_octave: int) -> np.ndarray:
     return np.exp2(np.round(np.log2(lam) * steps_per_octave) / steps_per_octave)
 
 
-def adaptive_lam(fvar: np.ndarray, ok: np.ndarray, cs: CvSetup) -> np.ndarray:
+def adaptive_lam(fvar: np.ndarray, ok: np.ndarray, cs: CvSetup, *, start: int = 0, sums: dict | None = None,
+                 exact: int = 0, stop: int | None = None) -> np.ndarray:
     """Batch: per frame and joint ``q dt^3 / r_j(t)`` (quantized), ``r_j(t)`` the causal mean
     of the joint's fused variance ``fvar`` (f, j) over its fused frames up to the last block end
     (every ``r_every_frames``) at or before t, with the class ``r`` as a prior worth
-    ``r_prior_frames`` frames. Returns (f, j)."""
-    f = fvar.shape[0]
+    ``r_prior_frames`` frames. Returns (f, j).
+
+    A time chunk: ``start`` = the session index of frame 0; ``sums`` (in-out) holds under
+    ``"prefix"`` the running sums (session frames ``keys`` (n,) at block boundaries, fused
+    variance and frame-count sums (n, j) before them) the previous chunk stored; the mean
+    continues from the first key at or after frame ``exact`` (the first frame whose ``fvar`` is
+    right: the chunk's lead is only for windows), and this chunk stores its own up to ``stop``.
+    Frames of block ends before that key get the prior (they are in the discarded lead)."""
+    f, j = fvar.shape
     d = cs.p.r_every_frames
-    # np.cumsum adds frame after frame, as the streaming form's running sums do
-    tot = np.cumsum(np.where(ok, fvar, 0.0), axis=0)
-    cnt = np.cumsum(ok, axis=0, dtype=np.float64)
-    ends = np.arange(d - 1, f, d)
-    prior = cs.lam_of(np.zeros(fvar.shape[1]), np.zeros(fvar.shape[1]))  # before the first block end
-    lam_blocks = np.concatenate([prior[None], cs.lam_of(tot[ends], cnt[ends])])  # (1 + blocks, j)
-    return lam_blocks[(np.arange(f) + 1) // d]
+    prior = cs.lam_of(np.zeros(j), np.zeros(j))  # before the first block end
+    x, p_tot, p_cnt = 0, np.zeros(j), np.zeros(j)
+    if start and sums is not None and "prefix" in sums:  # from the session start: nothing to go on from
+        keys, tots, cnts = sums["prefix"]
+        i = min(int(np.searchsorted(keys, start + exact)), keys.size - 1)
+        x, p_tot, p_cnt = int(keys[i]), tots[i], cnts[i]
+    if not start <= x <= start + f:
+        msg = (f"fuse: chunk at session frame {start} ({f} frames) has no running sums to go on from "
+               f"(nearest at frame {x}); the chunks' overlap is too short")
+        raise StageError(msg)
+    xl = x - start
+    # the previous sums as the first addend: np.cumsum adds frame after frame, as a whole-session
+    # run and the streaming form's running sums do
+    tot = np.cumsum(np.concatenate([p_tot[None], np.where(ok[xl:], fvar[xl:], 0.0)]), axis=0)
+    cnt = np.cumsum(np.concatenate([p_cnt[None], ok[xl:].astype(np.float64)]), axis=0)
+    kb = (start + np.arange(f) + 1) // d  # block ends up to each frame
+    k0 = int(kb[0]) if f else 0
+    ks = np.arange(k0, int(kb[-1]) + 1 if f else k0)
+    row = ks * d - x  # row of tot/cnt holding the sums before block ks's end + 1
+    have = (ks > 0) & (row >= 0)
+    lam_k = np.broadcast_to(prior, (ks.size, j)).copy()
+    if have.any():
+        lam_k[have] = cs.lam_of(tot[row[have]], cnt[row[have]])
+    if sums is not None:
+        last = (start + (f if stop is None else stop)) // d
+        kk = np.arange(-(-x // d), last + 1)
+        sums["prefix"] = (kk * d, tot[kk * d - x], cnt[kk * d - x])
+    return lam_k[kb - k0]
 
 
 class CvSetup:
@@ -391,9 +422,10 @@ class CvSetup:
         return quantize_lam(self.q_dt3 / r, self.p.lam_steps_per_octave)
 
 
-def apply_cv(fused: np.ndarray, ok: np.ndarray, fvar: np.ndarray, cs: CvSetup) -> np.ndarray:
-    """Batch: smooth (f, j, 3) and project onto the causal-window mean bone lengths."""
-    lam = adaptive_lam(fvar, ok, cs) if cs.adaptive else cs.lam
+def apply_cv(fused: np.ndarray, ok: np.ndarray, fvar: np.ndarray, cs: CvSetup, **chunk: Any) -> np.ndarray:
+    """Batch: smooth (f, j, 3) and project onto the causal-window mean bone lengths. ``chunk``:
+    the time-chunk arguments of :func:`adaptive_lam` (none: a whole session)."""
+    lam = adaptive_lam(fvar, ok, cs, **chunk) if cs.adaptive else cs.lam
     out = smooth_cv(fused, ok, lam, cs.half)
     if cs.bones.shape[0] == 0 or cs.p.bone_iterations == 0:
         return out

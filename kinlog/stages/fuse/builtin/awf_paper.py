@@ -62,7 +62,17 @@ class AwfPaper(WeightedMethod):
 
     def estimate(self, st: Stacked, valid: np.ndarray, p: FuseParams, centered: bool | None
                  ) -> tuple[np.ndarray, np.ndarray, int]:
-        var, nf = m.awf_paper_variances(st.x, valid, p.var_floor_m2)
+        if st.carry is None:
+            var, nf = m.awf_paper_variances(st.x, valid, p.var_floor_m2)
+        else:  # a time chunk: the running sums go on from the previous chunk's
+            state = dict(st.carry.prev.get("awf-paper", {}))
+            var, nf = m.awf_paper_variances(st.x, valid, p.var_floor_m2, state=state, count=st.carry.core)
+            st.carry.next["awf-paper"] = state
         with np.errstate(divide="ignore"):
             w = np.where(np.isfinite(var), 1.0 / var, 1.0)  # NaN only for a lone sensor
         return var, w, nf
+
+    def overlap(self, p: FuseParams) -> tuple[int, int] | None:
+        """No overlap: the cumulative sums of eqs. 17-18 are carried from chunk to chunk
+        (``Stacked.carry``), the same additions as one whole-session pass."""
+        return (0, 0)

@@ -45,3 +45,9 @@ class WeightedMethod:
 
     def leave_one_out(self, p: FuseParams, left_out: str, rest: tuple[str, ...], frame: str) -> FuseParams:
         return p
+
+    def overlap(self, p: FuseParams) -> tuple[int, int] | None:
+        """Frames of lead and trail a time chunk needs (``FusionMethod.overlap``): None here (the
+        whole session at once), since a subclass's :meth:`estimate` may use any frames; the
+        built-in frame-local ones say (0, 0)."""
+        return None

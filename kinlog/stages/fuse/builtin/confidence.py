@@ -24,3 +24,7 @@ class Confidence(WeightedMethod):
     def estimate(self, st: Stacked, valid: np.ndarray, p: FuseParams, centered: bool | None
                  ) -> tuple[np.ndarray, np.ndarray, int]:
         return np.full(valid.shape, np.nan), m.confidence_weights(st.state, p.confidence), 0
+
+    def overlap(self, p: FuseParams) -> tuple[int, int] | None:
+        """Frame-local: no overlap."""
+        return (0, 0)

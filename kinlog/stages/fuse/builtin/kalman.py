@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from kinlog.stages.fuse import methods as m
@@ -30,5 +32,15 @@ class Kalman(WeightedMethod):
 
     def finish(self, st: Stacked, valid: np.ndarray, fused: np.ndarray, w: np.ndarray, n: np.ndarray,
                var: np.ndarray, p: FuseParams, centered: bool | None) -> tuple[np.ndarray, np.ndarray]:
-        fused = m.kalman_fuse(st.t_ns, st.x, valid, p.kalman)
+        if st.carry is None:
+            fused = m.kalman_fuse(st.t_ns, st.x, valid, p.kalman)
+        else:  # a time chunk: the filter goes on from the previous chunk's last frame
+            ks = st.carry.prev.get("kalman")
+            ks = copy.deepcopy(ks) if ks is not None else m.KalmanState(valid.shape[-1], p.kalman)
+            fused = m.kalman_fuse(st.t_ns, st.x, valid, p.kalman, state=ks)
+            st.carry.next["kalman"] = ks
         return fused, np.where(valid, 3 * p.kalman.meas_var_m2, np.nan)
+
+    def overlap(self, p: FuseParams) -> tuple[int, int] | None:
+        """No overlap: the filter state is carried from chunk to chunk (``Stacked.carry``)."""
+        return (0, 0)

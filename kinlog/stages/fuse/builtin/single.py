@@ -63,3 +63,7 @@ class Single(WeightedMethod):
         if target == left_out or target not in rest:
             return replace(p, method="average")
         return p
+
+    def overlap(self, p: FuseParams) -> tuple[int, int] | None:
+        """Frame-local: no overlap."""
+        return (0, 0)
