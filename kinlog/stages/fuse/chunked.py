@@ -59,19 +59,21 @@ def fuse_chunks(read: Reader, plan: list[Chunk], p: FuseParams, session: tuple[i
     lead, trail = registry.overlap(p.method, p) or (0, 0)
     prev: dict[str, Any] = {}
     start = 0  # session index of the chunk's first frame
-    floor_ns = session[0]  # reads never start before the previous chunk's (frame indices)
-    for i, ch in enumerate(plan):
-        aligned, t, ch = _read_enough(read, ch, lead, trail, session, floor_ns)
+    before: tuple[int, np.ndarray, int] | None = None  # the previous chunk's start, times, read start
+    for ch in plan:
+        # a read never starts before the previous chunk's: its times give the session index
+        floor_ns = session[0] if before is None else before[2]
+        aligned, t, ch = _read_enough(read, replace(ch, read_start_ns=max(ch.read_start_ns, floor_ns)), lead,
+                                      trail, session, floor_ns)
+        if before is not None:
+            start = before[0] + int(np.searchsorted(before[1], ch.read_start_ns, "left"))
+        before = (start, t, ch.read_start_ns)
         core = ch.core_slice(t)
         if core.stop > core.start:
             carry = Carry(start=start, core=core, prev=prev)
             res = fuse_stacked(replace(stack(aligned), carry=carry), p)
             prev = carry.next
             yield aligned, res
-        if i + 1 < len(plan):
-            nxt = max(plan[i + 1].read_start_ns, ch.read_start_ns)
-            start += int(np.searchsorted(t, nxt, "left"))
-            floor_ns = nxt
 
 
 def _read_enough(read: Reader, ch: Chunk, lead: int, trail: int, session: tuple[int, int], floor_ns: int
