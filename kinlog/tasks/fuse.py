@@ -48,25 +48,47 @@ def run_fuse(aligned_path: str | Path, out_path: str | Path, params: FuseParams 
     aligned = read_skeletons(rec, "aligned")
     res = fuse(aligned, params)
     summary = dict(res.summary)
+    cals, level = _views(rec, aligned, res, params.foxglove or rrd_path is not None)
     with McapOut(out_path, prov) as out:
         out.write_fused(res.fused, res.method, res.n_sensors)
         out.write_weights(res.weights)
         if params.foxglove:
-            from kinlog.io import read_calibrations
-            from kinlog.viz import foxglove as fx
-            from kinlog.viz.rr import FUSED_COLOR
-
-            fused = fx.SceneSkeleton("fused", res.fused.t_ns, res.fused.positions, res.fused.valid, FUSED_COLOR)
-            summary["foxglove"] = fx.write_channels(out, aligned, read_calibrations(rec), [fused])
+            summary["foxglove"] = _scene(out, cals, level, res)
         out.add_summary("fuse", summary)
     if rrd_path is not None:
-        from kinlog.io import read_calibrations
         from kinlog.viz.fuse import write_fuse_rrd
         from kinlog.viz.session import session_info
 
         write_fuse_rrd(rrd_path, session_id, aligned, res, session=session_info(out_path, pipeline=pipeline),
-                       calibrations=read_calibrations(rec))
+                       calibrations=cals, level=level)
     return summary
+
+
+def _views(rec: Recording, aligned: dict[str, Any], res: Any, needed: bool) -> tuple[dict[str, Any], Any]:
+    """(calibrations, levelled frame) for the Foxglove scene and fused.rrd: read and estimated
+    once for both (from ``aligned``, as kinlog.viz.foxglove and kinlog.viz.fuse would)."""
+    if not needed:
+        return {}, None
+    from kinlog.io import read_calibrations
+    from kinlog.viz.level import camera_up_axes, estimate_level
+
+    cals = read_calibrations(rec)
+    level = estimate_level([sk.positions for sk in aligned.values()], list(res.fused.joint_set.joints),
+                           camera_up_axes(cals))
+    return cals, level
+
+
+def _scene(out: McapOut, cals: dict[str, Any], level: Any, res: Any, fox: Any = None) -> str:
+    """Write the fused skeleton's ``/foxglove/scene`` (and, once, ``/foxglove/tf``) into ``out``
+    through ``fox`` (a FoxgloveChunks; a new one for a whole session); returns its status."""
+    from kinlog.viz import foxglove as fx
+    from kinlog.viz.fuse import FoxgloveChunks
+    from kinlog.viz.rr import FUSED_COLOR
+
+    fox = fox if fox is not None else FoxgloveChunks(out, cals, level, res.fused.joint_set.bone_index)
+    f = res.fused
+    fox.add([fx.SceneSkeleton("fused", f.t_ns, f.positions, f.valid, FUSED_COLOR)])
+    return str(fox.status)
 
 
 def session_span(rec: Recording) -> tuple[int, int, float] | None:
@@ -87,13 +109,8 @@ def _run_chunked(rec: Recording, plan: list[Chunk], span: tuple[int, int], out_p
     """:func:`run_fuse` a chunk at a time (``plan`` has several chunks)."""
     from contextlib import ExitStack
 
-    from kinlog.io import read_calibrations
-    from kinlog.viz import foxglove as fx
     from kinlog.viz.fuse import FoxgloveChunks, FuseRrd
-    from kinlog.viz.level import camera_up_axes, estimate_level
-    from kinlog.viz.rr import FUSED_COLOR
 
-    cals = read_calibrations(rec)
     sums = SummarySum()
     fox: FoxgloveChunks | None = None
     rrd: FuseRrd | None = None
@@ -103,14 +120,14 @@ def _run_chunked(rec: Recording, plan: list[Chunk], span: tuple[int, int], out_p
         for k, (aligned, res) in enumerate(chunks):
             fused = res.fused
             if k == 0:  # one levelled frame for every chunk: the first chunk's
-                level = estimate_level([sk.positions for sk in aligned.values()], list(fused.joint_set.joints),
-                                       camera_up_axes(cals))
+                cals, level = _views(rec, aligned, res, params.foxglove or rrd_path is not None)
                 fox = FoxgloveChunks(out, cals, level, fused.joint_set.bone_index) if params.foxglove else None
-                rrd = _open_rrd(stack, rrd_path, rec, prov.session_id, pipeline, fused.joint_set, level, cals)
+                rrd = _open_rrd(stack, rrd_path, rec, out_path, prov.session_id, pipeline, fused.joint_set, level,
+                                cals)
             out.write_fused(fused, res.method, res.n_sensors)
             out.write_weights(res.weights)
             if fox is not None:
-                fox.add([fx.SceneSkeleton("fused", fused.t_ns, fused.positions, fused.valid, FUSED_COLOR)])
+                _scene(out, cals, level, res, fox)
             if rrd is not None:
                 rrd.add(aligned, res)
             sums.add(res.summary)
@@ -125,14 +142,19 @@ def _run_chunked(rec: Recording, plan: list[Chunk], span: tuple[int, int], out_p
     return summary
 
 
-def _open_rrd(stack: Any, rrd_path: str | Path | None, rec: Recording, session_id: str, pipeline: str,
-              js: Any, level: Any, cals: Any) -> Any:
-    """fused.rrd opened for chunks (None without ``rrd_path``); closed with ``stack``."""
+def _open_rrd(stack: Any, rrd_path: str | Path | None, rec: Recording, out_path: str | Path, session_id: str,
+              pipeline: str, js: Any, level: Any, cals: Any) -> Any:
+    """fused.rrd opened for chunks (None without ``rrd_path``); closed with ``stack``. The
+    session is described as a whole-session run describes it from the finished fused.mcap (its
+    folder's name; the rest from the aligned input's provenance chain)."""
     if rrd_path is None:
         return None
     from kinlog.viz.fuse import FuseRrd
     from kinlog.viz.rr import RrdOut
     from kinlog.viz.session import session_info
 
-    out = stack.enter_context(RrdOut(rrd_path, session_id, "fused", session_info(rec.path, pipeline=pipeline)))
+    out_path = Path(out_path)
+    info = dataclasses.replace(session_info(rec.path, pipeline=pipeline), session_id=session_id,
+                               name=out_path.resolve().parent.name or out_path.stem)
+    out = stack.enter_context(RrdOut(rrd_path, session_id, "fused", info))
     return FuseRrd(out, js, level, calibrations=cals)

@@ -38,10 +38,13 @@ FUSED_RADIUS = 0.022
 
 def write_fuse_rrd(path: str | Path, session_id: str, aligned: dict[str, Skeletons], res: FuseResult,
                    key_joints: tuple[str, ...] = KEY_JOINTS, session: SessionInfo | None = None,
-                   calibrations: dict[str, Calibration] | None = None) -> None:
-    """Write ``fused.rrd`` (see the module docstring for the entities)."""
+                   calibrations: dict[str, Calibration] | None = None, level: Level | None = None) -> None:
+    """Write ``fused.rrd`` (see the module docstring for the entities). ``level``: the levelled
+    frame when the caller has it (default: estimated from ``aligned`` and ``calibrations``)."""
     js = res.fused.joint_set
-    level = estimate_level([sk.positions for sk in aligned.values()], list(js.joints), camera_up_axes(calibrations))
+    if level is None:
+        level = estimate_level([sk.positions for sk in aligned.values()], list(js.joints),
+                               camera_up_axes(calibrations))
     with RrdOut(path, session_id, "fused", session) as out:
         rrd = FuseRrd(out, js, level, key_joints, calibrations)
         rrd.add(aligned, res)
