@@ -56,8 +56,20 @@ def fuse_chunks(read: Reader, plan: list[Chunk], p: FuseParams, session: tuple[i
     in ``window`` = [start_ns, stop_ns); yields (that chunk's aligned input, the FuseResult of its
     core frames, summary of the core). ``session``: (first, last) frame time (ns), inclusive.
     Chunks without frames are skipped. Raises what :func:`fuse` raises."""
-    lead, trail = registry.overlap(p.method, p) or (0, 0)
     prev: dict[str, Any] = {}
+    for aligned, start, core in read_chunks(read, plan, registry.overlap(p.method, p) or (0, 0), session):
+        carry = Carry(start=start, core=core, prev=prev)
+        res = fuse_stacked(replace(stack(aligned), carry=carry), p)
+        prev = carry.next
+        yield aligned, res
+
+
+def read_chunks(read: Reader, plan: list[Chunk], overlap: tuple[int, int], session: tuple[int, int]
+                ) -> Iterator[tuple[dict[str, Skeletons], int, slice]]:
+    """The chunks of ``plan`` read in order with at least ``overlap`` = (lead, trail) frames
+    where the session has them: (aligned sensors, session index of their first frame, the core's
+    frames); chunks without core frames are skipped."""
+    lead, trail = overlap
     start = 0  # session index of the chunk's first frame
     before: tuple[int, np.ndarray, int] | None = None  # the previous chunk's start, times, read start
     for ch in plan:
@@ -70,10 +82,7 @@ def fuse_chunks(read: Reader, plan: list[Chunk], p: FuseParams, session: tuple[i
         before = (start, t, ch.read_start_ns)
         core = ch.core_slice(t)
         if core.stop > core.start:
-            carry = Carry(start=start, core=core, prev=prev)
-            res = fuse_stacked(replace(stack(aligned), carry=carry), p)
-            prev = carry.next
-            yield aligned, res
+            yield aligned, start, core
 
 
 def _read_enough(read: Reader, ch: Chunk, lead: int, trail: int, session: tuple[int, int], floor_ns: int

@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from dataclasses import replace
+from typing import Any
+
 from kinlog.errors import StageError
+from kinlog.stages.chunks import Chunk
 from kinlog.stages.fuse import registry
-from kinlog.stages.fuse.core import fuse
+from kinlog.stages.fuse.carry import Carry
+from kinlog.stages.fuse.chunked import Reader, read_chunks
+from kinlog.stages.fuse.core import fuse, fuse_stacked, stack
 from kinlog.stages.fuse.params import FuseParams
 from kinlog.types import Skeletons
 
@@ -37,3 +44,27 @@ def fuse_leave_one_out(aligned: dict[str, Skeletons], params: FuseParams) -> dic
         p = method.leave_one_out(params, s, tuple(rest), aligned[s].frame)
         out[s] = fuse(rest, p).fused
     return out
+
+
+def leave_one_out_chunks(read: Reader, plan: list[Chunk], params: FuseParams, session: tuple[int, int]
+                         ) -> Iterator[dict[str, Skeletons]]:
+    """:func:`fuse_leave_one_out` a time chunk at a time (``params.chunk_s``; ``plan`` from
+    :func:`kinlog.stages.fuse.chunked.fuse_plan`, ``read`` and ``session`` as for
+    :func:`~kinlog.stages.fuse.chunked.fuse_chunks`): per chunk, sensor -> the fusion of the
+    others over the chunk's core frames, each left-out fusion carrying its own state from chunk to
+    chunk, so the chunks equal the whole-session leave-one-out as :func:`fuse_chunks` equals
+    :func:`fuse`. Raises as :func:`fuse_leave_one_out`."""
+    method = registry.get(params.method)
+    prev: dict[str, dict[str, Any]] = {}
+    for aligned, start, core in read_chunks(read, plan, registry.overlap(params.method, params) or (0, 0), session):
+        if len(aligned) < 2:
+            msg = f"fuse_leave_one_out needs at least two sensors, got {len(aligned)}"
+            raise StageError(msg)
+        out: dict[str, Skeletons] = {}
+        for s in aligned:
+            rest = {k: v for k, v in aligned.items() if k != s}
+            p = method.leave_one_out(params, s, tuple(rest), aligned[s].frame)
+            carry = Carry(start=start, core=core, prev=prev.get(s, {}))
+            out[s] = fuse_stacked(replace(stack(rest), carry=carry), p).fused
+            prev[s] = carry.next
+        yield out

@@ -1,7 +1,7 @@
-"""Fuse in time chunks: every registered method gives the whole-session result on a 45 s
-session cut into 10 s chunks (1e-9 m, flags equal), the overlap and the carried state are what
-makes it so (without them the chunks differ), dropped frames are read again, short sessions
-and methods without a declared overlap are one chunk."""
+"""Fuse in time chunks: every registered method (and the leave-one-out) gives the
+whole-session result on a 40-45 s session cut into 10 s chunks (1e-9 m, flags equal); the
+overlap and the carried state are what makes it so (without them the chunks differ); dropped
+frames are read again; short sessions and methods without a declared overlap are one chunk."""
 
 from __future__ import annotations
 
@@ -10,11 +10,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from kinlog.stages.fuse import FuseParams, fuse, registry
+from kinlog.stages.fuse import FuseParams, fuse, fuse_leave_one_out, registry
 from kinlog.stages.fuse.builtin.base import WeightedMethod
 from kinlog.stages.fuse.builtin.pairwise import Pairwise
 from kinlog.stages.fuse.chunked import SummarySum, fuse_chunks, fuse_plan
 from kinlog.stages.fuse.core import FuseResult
+from kinlog.stages.fuse.loo import leave_one_out_chunks
 from kinlog.testing.aligned import default_mix, synth_session
 from kinlog.types import Skeletons
 
@@ -199,3 +200,19 @@ def test_overlap_of_the_default_covers_its_windows() -> None:
     assert registry.overlap("pairwise-variance", p) == (300 + 10 + 2 + 2 * 10 + 10 + 300, 10)
     for name in ("single", "average", "awf-paper", "confidence", "kalman"):
         assert registry.overlap(name, p) == (0, 0)
+
+
+@pytest.mark.parametrize("name", ["pairwise-variance", "single", "kalman"])
+def test_leave_one_out_in_chunks_equals_whole(name: str) -> None:
+    al = _session(seconds=40.0, seed=3)
+    p = _params(name)
+    whole = fuse_leave_one_out(al, replace(p, chunk_s=0.0))
+    t = next(iter(al.values())).t_ns
+    plan = fuse_plan(int(t[0]), int(t[-1]), p, RATE)
+    parts = list(leave_one_out_chunks(_reader(al), plan, p, (int(t[0]), int(t[-1]))))
+    assert len(parts) == len(plan) == 4
+    for s, w in whole.items():
+        pos = np.concatenate([c[s].positions for c in parts])
+        np.testing.assert_array_equal(np.concatenate([c[s].valid for c in parts]), w.valid)
+        np.testing.assert_array_equal(np.concatenate([c[s].state for c in parts]), w.state)
+        assert np.max(np.abs(pos - w.positions)[w.valid]) <= TOL_M
