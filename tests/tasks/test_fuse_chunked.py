@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinlog.errors import ParameterError
+from kinlog.errors import ParameterError, StageError
 from kinlog.io import McapOut, Provenance, Recording, read_fused, read_weights
 from kinlog.stages.fuse import FuseParams
 from kinlog.stages.fuse.params import params_from_dict
@@ -85,3 +85,24 @@ def test_bad_chunk_s_is_refused() -> None:
     for bad in (-1.0, float("inf"), float("nan")):
         with pytest.raises(ParameterError, match="chunk_s"):
             params_from_dict({"chunk_s": bad})
+
+
+def test_an_error_in_a_later_chunk_keeps_the_old_output(tmp_path: Path, aligned_mcap: Path) -> None:
+    # kinect1 leaves the common timeline after 30 s: chunk 0 is fused and written to the
+    # temporary, chunk 3 fails; the fused.mcap already there stays as it was, no temporary left
+    ss = synth_session(default_mix(3), n_frames=int(SECONDS * 30), seed=3)
+    bad = dict(ss.aligned)
+    t = bad["kinect1"].t_ns.copy()
+    t[int(30 * 30):] += 1
+    bad["kinect1"] = bad["kinect1"].with_(t_ns=t)
+    src = tmp_path / "aligned.mcap"
+    with McapOut(src, Provenance("align", "s")) as out:
+        for sk in bad.values():
+            out.write_skeletons("aligned", sk)
+    fused = tmp_path / "fused.mcap"
+    task.run_fuse(aligned_mcap, fused, replace(FuseParams(), chunk_s=CHUNK_S))
+    old = fused.read_bytes()
+    with pytest.raises(StageError, match="kinect1"):
+        task.run_fuse(src, fused, replace(FuseParams(), chunk_s=CHUNK_S), rrd_path=tmp_path / "fused.rrd")
+    assert fused.read_bytes() == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["aligned.mcap", "fused.mcap"]
