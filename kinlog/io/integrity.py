@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -165,6 +166,11 @@ def chunk_error(path: Path, summary: Any, ci: ChunkIndex, err: BaseException) ->
                       f"(log time {ci.message_start_time}..{ci.message_end_time} ns); {recover_hint(path)}")
 
 
+# (resolved path, chunk offset) -> times ``iter_chunk_messages`` decompressed and parsed that chunk
+# in this process (what "each file is read once per run" counts; benchmarks and tests read it)
+CHUNK_READS: Counter[tuple[str, int]] = Counter()
+
+
 def _read_chunk(fh: Any, ci: ChunkIndex, wanted: set[int] | None = None) -> list[Message]:
     """The Message records of the chunk ``ci`` points at (of the channels in ``wanted``; all when
     None), its CRC checked."""
@@ -250,11 +256,13 @@ def iter_chunk_messages(path: Path, fh: Any, summary: Any, channel_ids: Iterable
         except READ_ERRORS as err:
             raise InputError(f"{path}: corrupt MCAP data ({type(err).__name__}: {err}); {recover_hint(path)}") from err
         return
+    counted = str(Path(path).resolve())
     for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
         if ci.message_index_offsets and not wanted.intersection(ci.message_index_offsets):
             continue
         if ci.message_end_time < lo or ci.message_start_time >= hi:
             continue
+        CHUNK_READS[counted, ci.chunk_start_offset] += 1
         try:
             records = _read_chunk(fh, ci, wanted)
         except READ_ERRORS as err:

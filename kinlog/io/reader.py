@@ -15,7 +15,8 @@ from mcap.records import Channel, Schema
 
 from kinlog.errors import EmptyInputError, InputError, KinlogError, SchemaError
 from kinlog.io import codec
-from kinlog.io.integrity import READ_ERRORS, iter_chunk_messages, read_summary, recover_hint, verify_file
+from kinlog.io.cache import CACHE
+from kinlog.io.integrity import READ_ERRORS, file_key, iter_chunk_messages, read_summary, recover_hint, verify_file
 from kinlog.io.provenance import PROVENANCE, SUMMARY, Provenance
 from kinlog.layout import REFERENCE
 from kinlog.schemas import kinlog_pb2 as pb
@@ -81,6 +82,7 @@ class Recording:
         if summary is None:
             raise InputError(f"{self.path}: MCAP has no summary section; try `kinlog recover`")
         self._summary = summary
+        self.key = file_key(self.path)  # what the decoded-series cache knows this version of the file by
         stats = summary.statistics
         counts = stats.channel_message_counts if stats else {}
         self.channels: dict[str, ChannelInfo] = {}
@@ -271,6 +273,36 @@ def _open(src: str | Path | Recording) -> Recording:
     return src if isinstance(src, Recording) else Recording(src)
 
 
+def _whole(rec: Recording, window: Window) -> Window:
+    """``window``, or None when it holds every message of the file (a session of one chunk)."""
+    if window is not None and window[0] <= rec.start_ns and window[1] > rec.end_ns:
+        return None
+    return window
+
+
+def _read_decoded(rec: Recording, topics: list[str], window: Window, decode: Any) -> dict[str, Any]:
+    """topic -> ``decode(topic, serialized messages)`` of each topic. A whole-file read goes
+    through the decoded-series cache (``kinlog.io.cache``): only the topics it does not hold are
+    read, in one pass, and what is decoded is kept (read-only). A time window is read from the file."""
+    window = _whole(rec, window)
+    if window is not None:
+        datas = rec.raw_messages(topics, window)
+        return {t: decode(t, datas.pop(t)) for t in topics}
+    out = {t: CACHE.get(rec.key, t) for t in topics}
+    missing = [t for t, v in out.items() if v is None]
+    if missing:
+        datas = rec.raw_messages(missing)
+        for t in missing:
+            out[t] = CACHE.put(rec.key, t, decode(t, datas.pop(t)))
+    return out
+
+
+def _cached(rec: Recording, what: str, load: Any) -> Any:
+    """``load()``, or what the cache holds for ``what`` of this file (kept there, read-only)."""
+    hit = CACHE.get(rec.key, what)
+    return hit if hit is not None else CACHE.put(rec.key, what, load())
+
+
 def read_raw(src: str | Path | Recording, sensors: Iterable[str] | None = None, *,
              window: Window = None) -> dict[str, RawBodies]:
     """All (or the named) sensors' raw body channels (the frames logged in ``window`` =
@@ -279,11 +311,11 @@ def read_raw(src: str | Path | Recording, sensors: Iterable[str] | None = None, 
     names = list(sensors) if sensors is not None else rec.sensors("body")
     if not names:
         raise EmptyInputError(f"{rec.path}: no /kinect/<sensor>/body channels")
-    topics = [codec.raw_topic(s) for s in names]
+    topics = {codec.raw_topic(s): s for s in names}
     for t in topics:
         rec.require(t, "body")
-    datas = rec.raw_messages(topics, window)
-    return {s: _decoded(rec, codec.decode_raw, s, codec.raw_topic(s), datas.pop(codec.raw_topic(s))) for s in names}
+    got = _read_decoded(rec, list(topics), window, lambda t, d: _decoded(rec, codec.decode_raw, topics[t], t, d))
+    return {s: got[t] for t, s in topics.items()}
 
 
 def read_infos(src: str | Path | Recording) -> dict[str, SensorInfo]:
@@ -292,8 +324,12 @@ def read_infos(src: str | Path | Recording) -> dict[str, SensorInfo]:
     topics = [codec.info_topic(s) for s in names]
     for t in topics:
         rec.require(t, "info")
-    msgs = rec.messages(topics)
-    return {s: codec.decode_info(msgs[codec.info_topic(s)][0]) for s in names}
+
+    def load() -> dict[str, SensorInfo]:
+        msgs = rec.messages(topics)
+        return {s: codec.decode_info(msgs[codec.info_topic(s)][0]) for s in names}
+
+    return dict(_cached(rec, "infos", load))
 
 
 def read_skeletons(src: str | Path | Recording, prefix: str,
@@ -304,12 +340,12 @@ def read_skeletons(src: str | Path | Recording, prefix: str,
     names = list(sensors) if sensors is not None else rec.sensors(prefix)
     if not names:
         raise EmptyInputError(f"{rec.path}: no /{prefix}/<sensor>/body channels")
-    topics = [codec.stage_topic(prefix, s) for s in names]
+    topics = {codec.stage_topic(prefix, s): s for s in names}
     for t in topics:
         rec.require(t, prefix)
-    datas = rec.raw_messages(topics, window)
-    return {s: _decoded(rec, codec.decode_skeletons, s, codec.stage_topic(prefix, s),
-                        datas.pop(codec.stage_topic(prefix, s))) for s in names}
+    got = _read_decoded(rec, list(topics), window,
+                        lambda t, d: _decoded(rec, codec.decode_skeletons, topics[t], t, d))
+    return {s: got[t] for t, s in topics.items()}
 
 
 def read_calibrations(src: str | Path | Recording) -> dict[str, Calibration]:
@@ -318,8 +354,12 @@ def read_calibrations(src: str | Path | Recording) -> dict[str, Calibration]:
     topics = [codec.calibration_topic(s) for s in names]
     for t in topics:
         rec.require(t, "calibration")
-    msgs = rec.messages(topics)
-    return {s: codec.decode_calibration(msgs[codec.calibration_topic(s)][-1]) for s in names}
+
+    def load() -> dict[str, Calibration]:
+        msgs = rec.messages(topics)
+        return {s: codec.decode_calibration(msgs[codec.calibration_topic(s)][-1]) for s in names}
+
+    return dict(_cached(rec, "calibrations", load))
 
 
 def read_fused(src: str | Path | Recording, *, window: Window = None) -> tuple[Skeletons, str, Any]:
@@ -327,17 +367,21 @@ def read_fused(src: str | Path | Recording, *, window: Window = None) -> tuple[S
     in ``window`` = [start_ns, stop_ns) when given."""
     rec = _open(src)
     rec.require(codec.FUSED_TOPIC, "fused")
-    datas = rec.raw_messages([codec.FUSED_TOPIC], window)[codec.FUSED_TOPIC]
-    out = _guard(rec, codec.FUSED_TOPIC, lambda: codec.decode_fused(datas, str(rec.path)))
-    check_plausible(rec.path, codec.FUSED_TOPIC, out[0].t_ns, out[0].positions, out[0].valid)
-    return out
+
+    def decode(topic: str, datas: list[bytes]) -> tuple[Skeletons, str, Any]:
+        out = _guard(rec, topic, lambda: codec.decode_fused(datas, str(rec.path)))
+        check_plausible(rec.path, topic, out[0].t_ns, out[0].positions, out[0].valid)
+        return out
+
+    return _read_decoded(rec, [codec.FUSED_TOPIC], window, decode)[codec.FUSED_TOPIC]  # type: ignore[no-any-return]
 
 
 def read_weights(src: str | Path | Recording, *, window: Window = None) -> FusionWeights:
     rec = _open(src)
     rec.require(codec.WEIGHTS_TOPIC, "weights")
-    datas = rec.raw_messages([codec.WEIGHTS_TOPIC], window)[codec.WEIGHTS_TOPIC]
-    return _guard(rec, codec.WEIGHTS_TOPIC, lambda: codec.decode_weights(datas))
+    got = _read_decoded(rec, [codec.WEIGHTS_TOPIC], window,
+                        lambda t, d: _guard(rec, t, lambda: codec.decode_weights(d)))
+    return got[codec.WEIGHTS_TOPIC]  # type: ignore[no-any-return]
 
 
 def has_truth(src: str | Path | Recording) -> bool:
@@ -352,6 +396,13 @@ def read_truth(src: str | Path | Recording, *, window: Window = None) -> Truth |
     if codec.TRUTH_BODY_TOPIC not in rec.channels:
         return None
     rec.require(codec.TRUTH_BODY_TOPIC, "truth_body")
+    window = _whole(rec, window)
+    if window is None:
+        return _cached(rec, "truth", lambda: _load_truth(rec, None))  # type: ignore[no-any-return]
+    return _load_truth(rec, window)
+
+
+def _load_truth(rec: Recording, window: Window) -> Truth:
     pose_sensors = rec.sensors("truth_sensor")
     fault_sensors = rec.sensors("truth_faults")
     frames = [codec.TRUTH_BODY_TOPIC] + [codec.truth_faults_topic(s) for s in fault_sensors]

@@ -19,6 +19,7 @@ from mcap_protobuf.schema import register_schema
 from kinlog.errors import OutputError
 from kinlog.io import codec
 from kinlog.io.atomic import atomic_path
+from kinlog.io.handoff import Handoff
 from kinlog.io.provenance import PROVENANCE, SUMMARY, Provenance, _jsonable
 from kinlog.types import Calibration, FusionWeights, RawBodies, Reference, SensorInfo, Skeletons, Truth
 
@@ -53,6 +54,9 @@ class McapOut:
     fields in key order), provenance paths are relative to the output's folder. Chunks hold
     at most one second of one channel (or 1 MB), so ``kinlog recover`` of a file cut anywhere
     gets back everything up to the last complete chunk. Data and chunk CRCs are written.
+
+    Once the file is in place, the series its typed writers wrote are handed to the decoded-series
+    cache (``kinlog.io.handoff``), so the next stage of a run reads them without reading the file.
     """
 
     def __init__(self, path: str | Path, provenance: Provenance, *, overwrite: bool | None = None) -> None:
@@ -71,6 +75,8 @@ class McapOut:
         self._writer: RawMcapWriter | None = None
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
+        self._handoff = Handoff()
+        self._typed = ""  # the topic a typed writer is writing (its series goes to the handoff)
 
     def __enter__(self) -> McapOut:
         tmp = self._ctx.__enter__()
@@ -95,7 +101,10 @@ class McapOut:
             self._fh.close()
             self._ctx.__exit__(type(err), err, err.__traceback__)
             raise
-        return bool(self._ctx.__exit__(et, ev, tb))
+        suppressed = bool(self._ctx.__exit__(et, ev, tb))
+        if et is None:  # the file is in place under its name
+            self._handoff.commit(self.path)
+        return suppressed
 
     # -- low level ------------------------------------------------------------------
 
@@ -117,6 +126,8 @@ class McapOut:
         """
         if self._writer is None:
             raise OutputError(f"{self.path}: writer used outside its with block")
+        if topic != self._typed:
+            self._handoff.refuse(topic)
         it = iter(items)
         head = next(it, None)
         if head is None:
@@ -152,9 +163,18 @@ class McapOut:
             self.write(codec.info_topic(raw.sensor), [codec.encode_info(info, t0)])
         self.write(codec.raw_topic(raw.sensor), codec.encode_raw(raw))
 
+    def _typed_write(self, topic: str, kind: str, value: Any, items: Iterable[tuple[int, Any]]) -> None:
+        """``write`` a typed series and hand a copy of it over (``kinlog.io.handoff``)."""
+        self._typed = topic
+        try:
+            self.write(topic, items)
+        finally:
+            self._typed = ""
+        self._handoff.add(topic, kind, value)
+
     def write_skeletons(self, prefix: str, sk: Skeletons) -> None:
-        self.write(codec.stage_topic(prefix, sk.sensor),
-                   _in_blocks(sk.n_frames, lambda r: codec.encode_skeletons(_rows(sk, r))))
+        self._typed_write(codec.stage_topic(prefix, sk.sensor), "skeletons", sk,
+                          _in_blocks(sk.n_frames, lambda r: codec.encode_skeletons(_rows(sk, r))))
 
     def write_calibration(self, cal: Calibration, log_time: int) -> None:
         self.write(codec.calibration_topic(cal.sensor), [codec.encode_calibration(cal, log_time)])
@@ -162,10 +182,10 @@ class McapOut:
     def write_fused(self, sk: Skeletons, method: str, n_sensors: Any) -> None:
         ns = np.asarray(n_sensors)
         blocks = _in_blocks(sk.n_frames, lambda r: codec.encode_fused(_rows(sk, r), method, ns[r]))
-        self.write(codec.FUSED_TOPIC, blocks)
+        self._typed_write(codec.FUSED_TOPIC, "fused", (sk, method, ns), blocks)
 
     def write_weights(self, w: FusionWeights) -> None:
-        self.write(codec.WEIGHTS_TOPIC, _in_blocks(w.t_ns.shape[0], lambda r: codec.encode_weights(
+        self._typed_write(codec.WEIGHTS_TOPIC, "weights", w, _in_blocks(w.t_ns.shape[0], lambda r: codec.encode_weights(
             replace(w, t_ns=w.t_ns[r], weights=w.weights[r], variances=w.variances[r]))))
 
     def write_truth(self, truth: Truth) -> None:
