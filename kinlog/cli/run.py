@@ -105,11 +105,11 @@ def _chosen_reference(result: Any) -> str:
             rule = s.summary.get("reference_choice", {}).get("rule", "")
             return f"{s.summary['reference']}" + (f" ({rule})" if rule else "")
     from kinlog.errors import KinlogError as _Err
-    from kinlog.io import Recording
+    from kinlog.io.peek import read_provenance
 
     aligned = Path(result.session_dir) / "aligned.mcap"
     try:
-        prov = Recording(aligned).provenance if aligned.exists() else None
+        prov = read_provenance(aligned) if aligned.exists() else None
     except _Err:
         return ""
     return str(getattr(prov, "resolved", {}).get("reference", "")) if prov else ""

@@ -3,10 +3,11 @@
 An MCAP file carries three kinds of checksum: the footer's ``summary_crc`` (the summary
 section: chunk indexes, statistics, channels), the DataEnd record's ``data_section_crc``
 (every byte before it: chunks, schemas, channels, metadata) and each chunk's
-``uncompressed_crc``. ``verify_file`` checks the first two (a zero CRC means "not written"
-and is skipped, as the MCAP spec says); ``iter_chunk_messages`` checks each chunk's as it is
-read. A failure is one InputError naming the file and, for a chunk, its channels and time
-range, with ``kinlog recover`` as the way out (it keeps everything before the damage).
+``uncompressed_crc``. ``verify_file`` (in ``kinlog.io.peek``: no mcap import) checks the first
+two (a zero CRC means "not written" and is skipped, as the MCAP spec says);
+``iter_chunk_messages`` checks each chunk's as it is read. A failure is one InputError naming
+the file and, for a chunk, its channels and time range, with ``kinlog recover``
+as the way out (it keeps everything before the damage).
 """
 
 from __future__ import annotations
@@ -23,15 +24,9 @@ from mcap.exceptions import McapError
 from mcap.records import Chunk, ChunkIndex, Message
 
 from kinlog.errors import InputError
+from kinlog.io.peek import file_key, recover_hint, verify_file
 
-_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary_start, summary_offset_start, summary_crc
-_DATA_END = struct.Struct("<BQI")  # opcode, record length, data_section_crc
-_OP_FOOTER, _OP_DATA_END = 0x02, 0x0F
-_BLOCK = 1 << 22
-
-# (path, size, mtime, inode) of files already verified in this process: a run opens the same
-# file several times (provenance, freshness, reading) and it does not change in between
-_verified: set[tuple[str, int, int, int]] = set()
+__all__ = ["READ_ERRORS", "file_key", "iter_chunk_messages", "read_summary", "recover_hint", "verify_file"]
 
 # errors a damaged chunk can raise inside the mcap reader or its decompressors
 try:
@@ -51,68 +46,10 @@ READ_ERRORS: tuple[type[BaseException], ...] = (
     *_DECOMPRESS_ERRORS)
 
 
-def recover_hint(path: Path) -> str:
-    return f"`kinlog recover {path} FIXED.mcap` keeps every intact chunk"
-
-
-def _crc_of_range(fh: Any, start: int, stop: int) -> int:
-    fh.seek(start)
-    crc, left = 0, stop - start
-    while left > 0:
-        block = fh.read(min(_BLOCK, left))
-        if not block:
-            break
-        crc = zlib.crc32(block, crc)
-        left -= len(block)
-    return crc
-
-
-def verify_file(path: str | Path) -> None:
-    """Check the footer, the summary CRC and the data-section CRC of an MCAP file.
-
-    Raises InputError naming the file (and the damaged chunk's channels and time range when
-    the data section is damaged inside a chunk). Files already verified unchanged in this
-    process are not read again.
-    """
-    path = Path(path)
-    st = path.stat()
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ino)
-    if key in _verified:
-        return
-    size = st.st_size
-    with open(path, "rb") as fh:
-        if size < 8 + _FOOTER.size + 8:
-            raise InputError(f"{path}: too short to be a complete MCAP file; {recover_hint(path)}")
-        fh.seek(size - 8 - _FOOTER.size)
-        op, length, summary_start, _offsets, summary_crc = _FOOTER.unpack(fh.read(_FOOTER.size))
-        if op != _OP_FOOTER or length != 20 or summary_start > size:
-            raise InputError(f"{path}: corrupt MCAP (the footer record is damaged); {recover_hint(path)}")
-        if summary_start and summary_crc and _crc_of_range(fh, summary_start, size - 8 - 4) != summary_crc:
-            raise InputError(f"{path}: corrupt MCAP (summary section CRC mismatch: the index of chunks and "
-                             f"channels is damaged); `kinlog recover {path} FIXED.mcap` rebuilds it from the data")
-        data_end = (summary_start or size - 8 - _FOOTER.size) - _DATA_END.size
-        if data_end < 8:
-            raise InputError(f"{path}: corrupt MCAP (the footer points outside the file); {recover_hint(path)}")
-        fh.seek(data_end)
-        op, length, data_crc = _DATA_END.unpack(fh.read(_DATA_END.size))
-        if op != _OP_DATA_END or length != 4:
-            raise InputError(f"{path}: corrupt MCAP (no data-end record where the footer says); {recover_hint(path)}")
-        if data_crc and _crc_of_range(fh, 0, data_end) != data_crc:
-            raise damaged_data_error(path, fh)
-    _verified.add(key)
-
-
 # (path, size, mtime, inode) -> (summary, metadata records) of files opened in this process,
 # the most recent last; a run opens each file several times (provenance, freshness, reading)
 _summaries: dict[tuple[str, int, int, int], tuple[Any, dict[str, dict[str, str]]]] = {}
 _SUMMARIES_KEPT = 16
-
-
-def file_key(path: Path) -> tuple[str, int, int, int]:
-    """What identifies an unchanged file: resolved path, size, mtime (ns), inode (a file
-    replaced by an atomic rename has a new inode)."""
-    st = path.stat()
-    return str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ino
 
 
 def read_summary(path: Path) -> tuple[Any, dict[str, dict[str, str]]]:

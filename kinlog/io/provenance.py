@@ -20,11 +20,19 @@ RAW_STAGES = frozenset({"simulate", "import", "capture", "merge", "recover"})
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
-    """Hex SHA-256 of a file's bytes."""
+    """Hex SHA-256 of a file's bytes, read once per version of the file in this process
+    (``kinlog.io.peek``: opening an MCAP file to check its CRCs computes it in the same pass)."""
+    from kinlog.io.peek import file_key, known_sha256, remember_sha256
+
+    key = file_key(path)
+    known = known_sha256(key)
+    if known is not None:
+        return known
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         while block := fh.read(chunk):
             h.update(block)
+    remember_sha256(key, h.hexdigest())
     return h.hexdigest()
 
 

@@ -17,7 +17,8 @@ from kinlog.errors import EmptyInputError, InputError, KinlogError, SchemaError
 from kinlog.io import codec
 from kinlog.io.cache import CACHE
 from kinlog.io.integrity import READ_ERRORS, file_key, iter_chunk_messages, read_summary, recover_hint, verify_file
-from kinlog.io.provenance import PROVENANCE, SUMMARY, Provenance
+from kinlog.io.peek import check_mcap_file, provenance_from
+from kinlog.io.provenance import SUMMARY, Provenance
 from kinlog.layout import REFERENCE
 from kinlog.schemas import kinlog_pb2 as pb
 from kinlog.types import Calibration, FusionWeights, RawBodies, Reference, SensorInfo, Skeletons, Truth
@@ -54,21 +55,7 @@ class Recording:
 
     def __init__(self, path: str | Path, *, verify: bool = True) -> None:
         self.path = Path(path)
-        if not self.path.exists():
-            raise InputError(f"{self.path}: file not found")
-        if self.path.is_dir():
-            raise InputError(f"{self.path}: is a folder, expected an .mcap file")
-        with open(self.path, "rb") as fh:
-            head = fh.read(8)
-            fh.seek(0, 2)
-            size = fh.tell()
-            fh.seek(max(0, size - 8))
-            tail = fh.read(8)
-        if head != MAGIC:
-            raise InputError(f"{self.path}: not an MCAP file (bad magic bytes)")
-        if tail != MAGIC:
-            msg = f"{self.path}: truncated MCAP (no footer; the writer did not finish) - try `kinlog recover`"
-            raise InputError(msg)
+        check_mcap_file(self.path)
         if verify:
             try:
                 verify_file(self.path)
@@ -133,15 +120,7 @@ class Recording:
     def provenance(self) -> Provenance | None:
         """The file's provenance, or None when it has none or it cannot be parsed (a file
         written by another tool: the data alone then identifies the session)."""
-        rec = self.metadata_records.get(PROVENANCE)
-        if not rec:
-            return None
-        try:
-            return Provenance.from_metadata(rec)
-        except (ValueError, TypeError) as err:
-            log.warning("%s: provenance record unreadable (%s); treating the file as without provenance",
-                        self.path, err)
-            return None
+        return provenance_from(self.path, self.metadata_records)
 
     def summary_record(self) -> dict[str, Any]:
         """The stage's summary metadata, JSON-decoded values."""
@@ -373,7 +352,7 @@ def read_fused(src: str | Path | Recording, *, window: Window = None) -> tuple[S
         check_plausible(rec.path, topic, out[0].t_ns, out[0].positions, out[0].valid)
         return out
 
-    return _read_decoded(rec, [codec.FUSED_TOPIC], window, decode)[codec.FUSED_TOPIC]  # type: ignore[no-any-return]
+    return _read_decoded(rec, [codec.FUSED_TOPIC], window, decode)[codec.FUSED_TOPIC]
 
 
 def read_weights(src: str | Path | Recording, *, window: Window = None) -> FusionWeights:
@@ -381,7 +360,7 @@ def read_weights(src: str | Path | Recording, *, window: Window = None) -> Fusio
     rec.require(codec.WEIGHTS_TOPIC, "weights")
     got = _read_decoded(rec, [codec.WEIGHTS_TOPIC], window,
                         lambda t, d: _guard(rec, t, lambda: codec.decode_weights(d)))
-    return got[codec.WEIGHTS_TOPIC]  # type: ignore[no-any-return]
+    return got[codec.WEIGHTS_TOPIC]
 
 
 def has_truth(src: str | Path | Recording) -> bool:
@@ -398,7 +377,7 @@ def read_truth(src: str | Path | Recording, *, window: Window = None) -> Truth |
     rec.require(codec.TRUTH_BODY_TOPIC, "truth_body")
     window = _whole(rec, window)
     if window is None:
-        return _cached(rec, "truth", lambda: _load_truth(rec, None))  # type: ignore[no-any-return]
+        return _cached(rec, "truth", lambda: _load_truth(rec, None))
     return _load_truth(rec, window)
 
 

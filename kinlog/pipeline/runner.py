@@ -23,12 +23,12 @@ from pathlib import Path
 from typing import Any
 
 from kinlog.errors import InputError, KinlogError, ParameterError
-from kinlog.io import Recording, session_id_of, sha256_file
 from kinlog.io.atomic import atomic_write_text, remove_stale_temporaries
+from kinlog.io.peek import read_provenance
+from kinlog.io.provenance import session_id_of, sha256_file
 from kinlog.layout import ALIGNED, RAW, REPORT_JSON
 from kinlog.pipeline.config import Pipeline, build_params, canonical_json, params_class, params_json
 from kinlog.pipeline.lock import session_lock
-from kinlog.pipeline.preflight import preflight
 from kinlog.pipeline.steps import Step, baseline_steps, build_steps
 
 log = logging.getLogger(__name__)
@@ -121,10 +121,17 @@ def fuse_task(*args: Any, **kwargs: Any) -> Any:
     return run_fuse(*args, **kwargs)
 
 
+def preflight_task(*args: Any, **kwargs: Any) -> Any:
+    """``kinlog.pipeline.preflight.preflight`` (the pipeline checked against the raw recording)."""
+    from kinlog.pipeline.preflight import preflight
+
+    return preflight(*args, **kwargs)
+
+
 def default_tasks() -> dict[str, Callable[..., Any]]:
     """The real task functions by task name (``Step.task``), each imported on first use."""
     return {"clean": clean_task, "align": align_task, "realign": realign_task, "fuse": fuse_task,
-            "report": run_report, "preflight": preflight}
+            "report": run_report, "preflight": preflight_task}
 
 
 def _task_table(tasks: Mapping[str, Callable[..., Any]] | None) -> dict[str, Callable[..., Any]]:
@@ -157,19 +164,20 @@ def run_session(
     tasks: Mapping[str, Callable[..., Any]] | None = None,
 ) -> SessionRun:
     """``run_steps`` under the session's lock (one writer per session, ``kinlog.pipeline.lock``),
-    after the pipeline is checked against the data (``kinlog.pipeline.preflight``) and the
-    temporaries of killed runs are removed; nothing is written when a check fails.
+    after the temporaries of killed runs are removed; the pipeline is checked against the data
+    (``kinlog.pipeline.preflight``) before the first step that is not up to date runs (a run
+    with every step up to date reads no data), and nothing is written when a check fails.
 
     Raises OutputError when another run holds the session; as ``run_steps`` otherwise.
     """
     sdir = Path(session_dir)
     _check_session_folder(sdir)
     table = _task_table(tasks)
-    if "preflight" in table:  # a test's table of fake tasks has none
-        table["preflight"](pipeline, sdir / RAW)
+    check = table.get("preflight")  # a test's table of fake tasks has none
     with session_lock(sdir):
         remove_stale_temporaries(sdir)
-        return run_steps(pipeline, sdir, force=force, rrd=rrd, progress=progress, tasks=table)
+        return run_steps(pipeline, sdir, force=force, rrd=rrd, progress=progress, tasks=table,
+                         before_work=(lambda: check(pipeline, sdir / RAW)) if check is not None else None)
 
 
 def run_baselines(session_dir: str | Path, *, force: bool = False,
@@ -195,7 +203,7 @@ def _recorded_align_params(aligned: Path) -> Any:
     records ones this version cannot rebuild)."""
     cls = params_class("align")
     try:
-        prov = Recording(aligned).provenance if aligned.exists() else None
+        prov = read_provenance(aligned) if aligned.exists() else None
     except KinlogError:
         prov = None
     if prov is None or not prov.params:
@@ -224,6 +232,7 @@ def run_steps(
     progress: Progress | None = None,
     tasks: Mapping[str, Callable[..., Any]] | None = None,
     steps: list[Step] | None = None,
+    before_work: Callable[[], None] | None = None,
 ) -> SessionRun:
     """Walk the pipeline's steps (``build_steps``) over ``session_dir``, skipping up-to-date ones.
 
@@ -235,6 +244,7 @@ def run_steps(
         progress: called as ``progress(step, event, detail)``.
         tasks: task name -> task function, replacing the real ones (tests).
         steps: the steps to walk instead of ``build_steps(pipeline)``.
+        before_work: called once, before the first step that is not up to date runs.
 
     Raises:
         InputError: the folder or its ``raw.mcap`` is missing; any KinlogError of a stage.
@@ -243,7 +253,8 @@ def run_steps(
     sdir = Path(session_dir)
     _check_session_folder(sdir)
     _check_calibration(pipeline)
-    walk = _Walk(sdir, _task_table(tasks), pipeline.name, rrd, force, progress or _quiet, _read_run_record(sdir))
+    walk = _Walk(sdir, _task_table(tasks), pipeline.name, rrd, force, progress or _quiet, _read_run_record(sdir),
+                 before_work=before_work)
     runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
     report = sdir / REPORT_JSON
     run = SessionRun(
@@ -269,6 +280,7 @@ class _Walk:
     record: dict[str, Any]
     hashes: _Hashes = field(default_factory=lambda: _Hashes())
     ran: bool = False  # some step ran: a step without provenance (the report) is then stale
+    before_work: Callable[[], None] | None = None  # the pipeline's check against the data, not yet made
 
     def run(self, step: Step) -> StageRun:
         out = self.sdir / step.output
@@ -279,6 +291,9 @@ class _Walk:
             self.notify(step.name, "skipped", why)
             log.info("%s: %s skipped (%s)", self.sdir, step.name, why)
             return StageRun(step.name, "skipped", why, 0.0, str(out))
+        if self.before_work is not None:
+            check, self.before_work = self.before_work, None
+            check()
         self.notify(step.name, "start", why)
         t0 = time.perf_counter()
         summary = self.call(step, rrd_path)
@@ -354,7 +369,7 @@ def _step_is_fresh(step: Step, sdir: Path, rrd_path: Path | None, hashes: _Hashe
     if absent:
         return False, f"no {absent[0]}"  # the task will raise the clear error
     try:
-        prov = Recording(out).provenance
+        prov = read_provenance(out)
     except KinlogError as err:
         return False, f"existing {out.name} is unreadable ({err})"
     if prov is None or prov.stage != step.stage:
@@ -420,7 +435,7 @@ def _read_run_record(sdir: Path) -> dict[str, Any]:
 
 def _session_id(sdir: Path) -> str:
     try:
-        prov = Recording(sdir / RAW).provenance
+        prov = read_provenance(sdir / RAW)
     except KinlogError:
         return ""
     return session_id_of(prov, sdir / RAW)
