@@ -10,6 +10,7 @@ from types import ModuleType
 import typer
 
 from kinlog.cli import interrupt
+from kinlog.cli._coercion import convert_without_pydantic
 from kinlog.errors import KinlogError
 
 
@@ -46,7 +47,9 @@ def main() -> None:
     previous = interrupt.install()
     try:
         _load()
-        rv = app(standalone_mode=False)
+        command = typer.main.get_command(app)
+        convert_without_pydantic(command)  # str and Path values need no pydantic (kinlog.cli._coercion)
+        rv = command(standalone_mode=False)
     except interrupt.Interrupted as err:
         typer.echo(interrupt.message(err, " ".join(sys.argv[1:2])), err=True)
         raise SystemExit(err.exit_code) from None
