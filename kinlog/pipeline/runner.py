@@ -24,7 +24,7 @@ from typing import Any
 
 from kinlog.errors import InputError, KinlogError, ParameterError
 from kinlog.io.atomic import atomic_write_text, remove_stale_temporaries
-from kinlog.io.peek import read_provenance
+from kinlog.io.peek import file_key, read_provenance
 from kinlog.io.provenance import session_id_of, sha256_file
 from kinlog.layout import ALIGNED, RAW, REPORT_JSON
 from kinlog.pipeline.config import Pipeline, build_params, canonical_json, params_class, params_json
@@ -283,9 +283,26 @@ class _Walk:
     before_work: Callable[[], None] | None = None  # the pipeline's check against the data, not yet made
 
     def run(self, step: Step) -> StageRun:
+        """Skip or run one step. Interrupted (Ctrl-C, SIGTERM: a BaseException that is not an
+        Exception) after the step's files were renamed into place but before it was reported
+        finished, the step is still reported finished (``progress(step, "ran", ...)``) before the
+        interruption goes on: what the exit line calls finished is what is on disk."""
         out = self.sdir / step.output
         # the .rrd is named after the output (clean.rrd, aligned.rrd, fused.rrd; DESIGN.md)
         rrd_path = out.with_suffix(".rrd") if self.rrd and step.rrd and step.has_provenance else None
+        files = [p for p in (out, rrd_path) if p is not None]
+        before = _versions(files)
+        try:
+            return self._run(step, out, rrd_path)
+        except Exception:
+            raise
+        except BaseException:
+            after = _versions(files)
+            if all(after[p] is not None and after[p] != before[p] for p in files):  # every file is new
+                self.notify(step.name, "ran", "written before the interruption")
+            raise
+
+    def _run(self, step: Step, out: Path, rrd_path: Path | None) -> StageRun:
         fresh, why = (False, "forced") if self.force else self.freshness(step, rrd_path)
         if fresh:
             self.notify(step.name, "skipped", why)
@@ -321,6 +338,11 @@ class _Walk:
     def inputs(self, step: Step) -> dict[str, str]:
         """name -> SHA-256 of the step's inputs that exist."""
         return {n: self.hashes.get(self.sdir / n) for n in step.inputs if (self.sdir / n).exists()}
+
+
+def _versions(paths: list[Path]) -> dict[Path, tuple[str, int, int, int] | None]:
+    """path -> its identity (``kinlog.io.peek.file_key``; None when it does not exist)."""
+    return {p: file_key(p) if p.exists() else None for p in paths}
 
 
 def _check_calibration(pipeline: Pipeline) -> None:
