@@ -1,11 +1,14 @@
 """A process-level cache of decoded series, so a run decodes each file at most once.
 
 A pipeline run reads the same files many times (``aligned.mcap`` by fuse, the three baseline
-fuses and the report). ``kinlog.io.reader``'s whole-file readers keep what they decode here,
+fuses and the report). While a run is under way (``active()``, entered by the runner, which
+holds the session's lock: nobody rewrites its files meanwhile), ``kinlog.io.reader``'s
+whole-file readers keep what they decode here,
 keyed by the file's identity (``kinlog.io.integrity.file_key``: path, size, mtime, inode; a
 file replaced or rewritten is a new key, so it is read again) and the channel; ``McapOut``
 seeds it with the series it has just written once the file is renamed into place, so the next
-step does not read the file at all. Values are shared: their arrays are read-only.
+step does not read the file at all. Values are shared: their arrays are read-only. Outside a
+run (a single command, a library call) nothing is kept and readers return arrays of their own.
 
 The cache is bounded in bytes (``KINLOG_CACHE_MB``, default 256; 0 turns it off): the least
 recently used entries go first, and a series larger than a quarter of the bound is not kept.
@@ -17,7 +20,8 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections import OrderedDict
-from collections.abc import Hashable
+from collections.abc import Hashable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 FileKey = tuple[str, int, int, int]  # kinlog.io.integrity.file_key
@@ -35,6 +39,7 @@ class SeriesCache:
 
     def __init__(self, limit: int) -> None:
         self.limit = limit
+        self.enabled = False  # only while a run is under way (``active``)
         self._entries: OrderedDict[tuple[FileKey, Hashable], tuple[Any, int]] = OrderedDict()
         self.bytes = 0
         self.hits = 0
@@ -46,7 +51,9 @@ class SeriesCache:
         return self.limit // 4
 
     def get(self, key: FileKey, what: Hashable) -> Any:
-        """The value stored for ``what`` of the file ``key``, or None."""
+        """The value stored for ``what`` of the file ``key``, or None (always None outside a run)."""
+        if not self.enabled:
+            return None
         hit = self._entries.get((key, what))
         if hit is None:
             self.misses += 1
@@ -57,7 +64,10 @@ class SeriesCache:
 
     def put(self, key: FileKey, what: Hashable, value: Any) -> Any:
         """Keep ``value`` (made read-only, ``freeze``) unless it is larger than ``entry_limit``;
-        entries of older versions of the same path go. Returns the frozen value."""
+        entries of older versions of the same path go. Returns the frozen value (outside a run:
+        ``value`` as it is, not kept)."""
+        if not self.enabled:
+            return value
         value = freeze(value)
         size = nbytes(value)
         if size > self.entry_limit:
@@ -90,6 +100,20 @@ class SeriesCache:
 
 
 CACHE = SeriesCache(_limit_from_env())
+
+
+@contextmanager
+def active() -> Iterator[SeriesCache]:
+    """Keep and hand over decoded series while the block runs (a pipeline run); when the
+    outermost block ends the cache is emptied (its memory is the run's, not the process's)."""
+    outer = not CACHE.enabled
+    CACHE.enabled = True
+    try:
+        yield CACHE
+    finally:
+        if outer:
+            CACHE.enabled = False
+            CACHE.clear()
 
 
 def freeze(value: Any) -> Any:

@@ -31,9 +31,10 @@ _SKELETON_DTYPES = {"t_ns": np.int64, "positions": np.float64, "valid": np.bool_
 @dataclass
 class Handoff:
     """The pieces of each topic written so far (copies), at most ``budget`` bytes in all; past it
-    (a long session, whose readers read time windows) nothing is kept."""
+    (a long session, whose readers read time windows) nothing is kept; outside a run
+    (``kinlog.io.cache.active``) the budget is 0."""
 
-    budget: int = field(default_factory=lambda: CACHE.limit // 2)
+    budget: int = field(default_factory=lambda: CACHE.limit // 2 if CACHE.enabled else 0)
     pieces: dict[str, list[tuple[str, Any]]] = field(default_factory=dict)
     refused: set[str] = field(default_factory=set)
     size: int = 0
@@ -56,6 +57,8 @@ class Handoff:
 
     def commit(self, path: Path) -> None:
         """Store what a reader would decode from ``path`` (just renamed into place)."""
+        if not self.pieces:
+            return
         from kinlog.io.integrity import file_key
 
         key = file_key(path)

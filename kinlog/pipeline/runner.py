@@ -24,6 +24,7 @@ from typing import Any
 
 from kinlog.errors import InputError, KinlogError, ParameterError
 from kinlog.io.atomic import atomic_write_text, remove_stale_temporaries
+from kinlog.io.cache import active as series_cache
 from kinlog.io.peek import file_key, read_provenance
 from kinlog.io.provenance import session_id_of, sha256_file
 from kinlog.layout import ALIGNED, RAW, REPORT_JSON
@@ -195,7 +196,8 @@ def run_baselines(session_dir: str | Path, *, force: bool = False,
     steps = baseline_steps(params_class("clean")(), _recorded_align_params(sdir / ALIGNED), params_class("fuse")())
     with session_lock(sdir):
         walk = _Walk(sdir, _task_table(tasks), "", False, force, _quiet, {})
-        return [walk.run(s) for s in steps if all((sdir / n).exists() for n in s.inputs)]
+        with series_cache():
+            return [walk.run(s) for s in steps if all((sdir / n).exists() for n in s.inputs)]
 
 
 def _recorded_align_params(aligned: Path) -> Any:
@@ -255,7 +257,8 @@ def run_steps(
     _check_calibration(pipeline)
     walk = _Walk(sdir, _task_table(tasks), pipeline.name, rrd, force, progress or _quiet, _read_run_record(sdir),
                  before_work=before_work)
-    runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
+    with series_cache():  # each file decoded at most once, a step's series handed to the next (kinlog.io.cache)
+        runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
     report = sdir / REPORT_JSON
     run = SessionRun(
         session_dir=str(sdir), session_id=_session_id(sdir), pipeline=pipeline.name, stages=runs,
