@@ -61,3 +61,48 @@ def test_task_wrappers_pickle_and_call_the_task() -> None:
 
     with pytest.raises(InputError):
         again["fuse"](REPO / "no-such-aligned.mcap", REPO / "never-written.mcap")
+
+
+# what a no-op re-run must not import either (issue 18: <= 0.5 s): the array and codec stack, and
+# the pydantic that typer's value conversion imports (kinlog.cli._coercion)
+NOOP_FORBIDDEN = ("numpy", "google.protobuf", "kinlog.schemas", "kinlog.io.codec", "kinlog.io.reader", "mcap.reader",
+                  "pydantic", "multiprocessing", *HEAVY, *HEAVY_KINLOG)
+
+
+def _cli_modules(args: list[str]) -> tuple[int, str, list[str]]:
+    """(exit status, stdout, the NOOP_FORBIDDEN modules loaded) of ``kinlog ARGS`` in a fresh interpreter."""
+    probe = ("import atexit, json, sys\n"
+             f"bad = {NOOP_FORBIDDEN!r}\n"
+             "atexit.register(lambda: print('MODULES ' + json.dumps(sorted(m for m in sys.modules "
+             "if any(m == h or m.startswith(h + '.') for h in bad)))))\n"
+             f"sys.argv = ['kinlog', *{args!r}]\n"
+             "from kinlog.cli.main import main\nmain()\n")
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=REPO,
+                         env={"RERUN_ANALYTICS": "false", "PATH": "/usr/bin:/bin", "COLUMNS": "200"})
+    line = next(ln for ln in res.stdout.splitlines() if ln.startswith("MODULES "))
+    return res.returncode, res.stdout, json.loads(line.split(" ", 1)[1])
+
+
+def test_probe_sees_numpy_in_a_command_that_reads_data(tmp_path) -> None:
+    # the probe can fail: a command that reads a recording's data imports numpy and the codec
+    import pytest
+
+    sample = next(iter(sorted((REPO / "recordings").rglob("*.mcap"))), None)
+    if sample is None:
+        pytest.skip("no sample recording shipped")
+    code, out, mods = _cli_modules(["info", str(sample)])
+    assert code == 0 and "numpy" in mods and "kinlog.io.reader" in mods, out
+
+
+def test_a_no_op_rerun_imports_no_numpy_protobuf_or_pydantic(tmp_path) -> None:
+    import pytest
+
+    from tests.pipeline.sessions import simulated_session
+
+    pytest.importorskip("kinlog.tasks.clean")
+    s = simulated_session(tmp_path / "S", seed=3, seconds=6.0)
+    first, out, _ = _cli_modules(["run", "paper", str(s), "--no-rrd"])
+    assert first == 0 and " 0 ran" not in out, out
+    code, out, mods = _cli_modules(["run", "paper", str(s), "--no-rrd"])
+    assert code == 0 and "0 ran" in out, out
+    assert mods == [], mods
