@@ -6,7 +6,6 @@ only looks at provenance (``kinlog.io.peek``, the runner's freshness check) star
 
 from __future__ import annotations
 
-from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
 from kinlog.io.provenance import Provenance, input_record, new_session_id, session_id_of, sha256_file
@@ -27,17 +26,23 @@ if TYPE_CHECKING:
     )
     from kinlog.io.writer import McapOut
 
-_LAZY = {"McapOut": "kinlog.io.writer", **{name: "kinlog.io.reader" for name in (
-    "Recording", "has_reference", "has_truth", "read_calibrations", "read_fused", "read_infos", "read_raw",
-    "read_reference", "read_skeletons", "read_truth", "read_weights")}}
+_READER = ("Recording", "has_reference", "has_truth", "read_calibrations", "read_fused", "read_infos", "read_raw",
+           "read_reference", "read_skeletons", "read_truth", "read_weights")
 
 
 def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    if name == "McapOut":
+        from kinlog.io import writer
+
+        value = writer.McapOut
+    elif name in _READER:
+        from kinlog.io import reader
+
+        value = getattr(reader, name)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
 
 __all__ = [

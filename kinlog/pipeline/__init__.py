@@ -5,7 +5,6 @@ single ``kinlog run`` needs at start-up)."""
 
 from __future__ import annotations
 
-from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -13,17 +12,25 @@ if TYPE_CHECKING:
     from kinlog.pipeline.config import Pipeline, ReportOptions, default_pipeline, load_pipeline
     from kinlog.pipeline.runner import SessionRun, StageRun, run_session
 
-_LAZY = {"BatchSummary": "batch", "find_sessions": "batch", "run_batch": "batch", "Pipeline": "config",
-         "ReportOptions": "config", "default_pipeline": "config", "load_pipeline": "config",
-         "SessionRun": "runner", "StageRun": "runner", "run_session": "runner"}
-
-
 def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(import_module(f"kinlog.pipeline.{_LAZY[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module: Any
+    if name in ("BatchSummary", "find_sessions", "run_batch"):
+        from kinlog.pipeline import batch
+
+        module = batch
+    elif name in ("Pipeline", "ReportOptions", "default_pipeline", "load_pipeline"):
+        from kinlog.pipeline import config
+
+        module = config
+    elif name in ("SessionRun", "StageRun", "run_session"):
+        from kinlog.pipeline import runner
+
+        module = runner
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(module, name)
+    globals()[name] = value
+    return value
 
 
 __all__ = [
