@@ -44,11 +44,16 @@ class Handoff:
         if self.budget <= 0 or topic in self.refused:
             return
         copied = _copy(value)
-        self.size += nbytes(copied)
+        size = nbytes(copied)
+        self.size += size
         if self.size > self.budget:
             self.budget, self.pieces = 0, {}
             return
-        self.pieces.setdefault(topic, []).append((kind, copied))
+        parts = self.pieces.setdefault(topic, [])
+        parts.append((kind, copied))
+        if sum(nbytes(v) for _, v in parts) > CACHE.entry_limit:  # the cache would not keep it
+            self.size -= sum(nbytes(v) for _, v in parts)
+            self.refuse(topic)
 
     def refuse(self, topic: str) -> None:
         """``topic`` was also written some other way: its pieces are not the whole channel."""

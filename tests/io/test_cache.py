@@ -225,3 +225,29 @@ def test_a_time_window_bypasses_the_cache_unless_it_holds_the_whole_file(tmp_pat
     integrity.CHUNK_READS.clear()
     whole = read_skeletons(p, "clean", window=(int(t[0]), int(t[-1]) + 1))["kinect1"]
     assert whole.n_frames == 90 and _decodes(p) == {}  # one chunk's window of a short session
+
+
+def test_a_series_written_chunk_by_chunk_is_handed_over_whole(tmp_path, rng, run_cache) -> None:
+    sk = _skeletons(90, rng)
+    p = tmp_path / "clean.mcap"
+    with McapOut(p, Provenance("clean", "s1")) as out:
+        for r in (slice(0, 30), slice(30, 31), slice(31, 90)):  # as a chunked stage writes its cores
+            out.write_skeletons("clean", sk.with_(t_ns=sk.t_ns[r], positions=sk.positions[r], valid=sk.valid[r],
+                                                  reason=sk.reason[r], state=sk.state[r],
+                                                  correction=sk.correction[r], body_id=sk.body_id[r]))
+    handed = read_skeletons(p, "clean")["kinect1"]
+    assert _decodes(p) == {}
+    CACHE.clear()
+    _same(handed, read_skeletons(p, "clean")["kinect1"], "chunked")
+    assert sum(_decodes(p).values()) > 0
+
+
+def test_a_topic_larger_than_an_entry_is_not_copied_while_writing(tmp_path, rng, run_cache, monkeypatch) -> None:
+    from kinlog.io.cache import nbytes
+    from kinlog.io.handoff import Handoff
+
+    sk = _skeletons(60, rng)
+    monkeypatch.setattr(CACHE, "limit", 3 * nbytes(sk))  # the file's budget holds it, one entry (a quarter) not
+    h = Handoff()
+    h.add("/clean/kinect1/body", "skeletons", sk)
+    assert h.pieces == {} and h.size == 0  # refused at once, nothing held
