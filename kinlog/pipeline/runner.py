@@ -165,9 +165,9 @@ def run_session(
     tasks: Mapping[str, Callable[..., Any]] | None = None,
 ) -> SessionRun:
     """``run_steps`` under the session's lock (one writer per session, ``kinlog.pipeline.lock``),
-    after the temporaries of killed runs are removed; the pipeline is checked against the data
-    (``kinlog.pipeline.preflight``) before the first step that is not up to date runs (a run
-    with every step up to date reads no data), and nothing is written when a check fails.
+    after the pipeline is checked against the data (``kinlog.pipeline.preflight``; not when every
+    step is up to date: a no-op re-run reads no data) and the temporaries of killed runs are
+    removed; nothing is written when a check fails.
 
     Raises OutputError when another run holds the session; as ``run_steps`` otherwise.
     """
@@ -175,10 +175,21 @@ def run_session(
     _check_session_folder(sdir)
     table = _task_table(tasks)
     check = table.get("preflight")  # a test's table of fake tasks has none
+    if check is not None and not _up_to_date(pipeline, sdir, table, force=force, rrd=rrd):
+        check(pipeline, sdir / RAW)
     with session_lock(sdir):
         remove_stale_temporaries(sdir)
-        return run_steps(pipeline, sdir, force=force, rrd=rrd, progress=progress, tasks=table,
-                         before_work=(lambda: check(pipeline, sdir / RAW)) if check is not None else None)
+        return run_steps(pipeline, sdir, force=force, rrd=rrd, progress=progress, tasks=table)
+
+
+def _up_to_date(pipeline: Pipeline, sdir: Path, table: Mapping[str, Callable[..., Any]], *, force: bool,
+                rrd: bool) -> bool:
+    """Whether every step of the run would be skipped (then the data need not be checked; the
+    files' hashes computed here are not computed again by the walk)."""
+    if force:
+        return False
+    walk = _Walk(sdir, table, pipeline.name, rrd, False, _quiet, _read_run_record(sdir))
+    return all(walk.freshness(step, walk.rrd_path(step))[0] for step in build_steps(pipeline))
 
 
 def run_baselines(session_dir: str | Path, *, force: bool = False,
@@ -234,7 +245,6 @@ def run_steps(
     progress: Progress | None = None,
     tasks: Mapping[str, Callable[..., Any]] | None = None,
     steps: list[Step] | None = None,
-    before_work: Callable[[], None] | None = None,
 ) -> SessionRun:
     """Walk the pipeline's steps (``build_steps``) over ``session_dir``, skipping up-to-date ones.
 
@@ -246,7 +256,6 @@ def run_steps(
         progress: called as ``progress(step, event, detail)``.
         tasks: task name -> task function, replacing the real ones (tests).
         steps: the steps to walk instead of ``build_steps(pipeline)``.
-        before_work: called once, before the first step that is not up to date runs.
 
     Raises:
         InputError: the folder or its ``raw.mcap`` is missing; any KinlogError of a stage.
@@ -255,8 +264,7 @@ def run_steps(
     sdir = Path(session_dir)
     _check_session_folder(sdir)
     _check_calibration(pipeline)
-    walk = _Walk(sdir, _task_table(tasks), pipeline.name, rrd, force, progress or _quiet, _read_run_record(sdir),
-                 before_work=before_work)
+    walk = _Walk(sdir, _task_table(tasks), pipeline.name, rrd, force, progress or _quiet, _read_run_record(sdir))
     with series_cache():  # each file decoded at most once, a step's series handed to the next (kinlog.io.cache)
         runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
     report = sdir / REPORT_JSON
@@ -283,7 +291,6 @@ class _Walk:
     record: dict[str, Any]
     hashes: _Hashes = field(default_factory=lambda: _Hashes())
     ran: bool = False  # some step ran: a step without provenance (the report) is then stale
-    before_work: Callable[[], None] | None = None  # the pipeline's check against the data, not yet made
 
     def run(self, step: Step) -> StageRun:
         """Skip or run one step. Interrupted (Ctrl-C, SIGTERM: a BaseException that is not an
@@ -291,8 +298,7 @@ class _Walk:
         finished, the step is still reported finished (``progress(step, "ran", ...)``) before the
         interruption goes on: what the exit line calls finished is what is on disk."""
         out = self.sdir / step.output
-        # the .rrd is named after the output (clean.rrd, aligned.rrd, fused.rrd; DESIGN.md)
-        rrd_path = out.with_suffix(".rrd") if self.rrd and step.rrd and step.has_provenance else None
+        rrd_path = self.rrd_path(step)
         files = [p for p in (out, rrd_path) if p is not None]
         before = _versions(files)
         try:
@@ -311,9 +317,6 @@ class _Walk:
             self.notify(step.name, "skipped", why)
             log.info("%s: %s skipped (%s)", self.sdir, step.name, why)
             return StageRun(step.name, "skipped", why, 0.0, str(out))
-        if self.before_work is not None:
-            check, self.before_work = self.before_work, None
-            check()
         self.notify(step.name, "start", why)
         t0 = time.perf_counter()
         summary = self.call(step, rrd_path)
@@ -322,6 +325,11 @@ class _Walk:
         self.ran = True
         self.notify(step.name, "ran", f"{dt:.2f} s")
         return StageRun(step.name, "ran", why, dt, str(out), _plain(summary))
+
+    def rrd_path(self, step: Step) -> Path | None:
+        """The step's .rrd when rerun logs are wanted: named after the output (clean.rrd,
+        aligned.rrd, fused.rrd; DESIGN.md)."""
+        return (self.sdir / step.output).with_suffix(".rrd") if self.rrd and step.rrd and step.has_provenance else None
 
     def freshness(self, step: Step, rrd_path: Path | None) -> tuple[bool, str]:
         if step.has_provenance:
