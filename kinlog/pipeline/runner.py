@@ -23,12 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from kinlog.errors import InputError, KinlogError, ParameterError
-from kinlog.io import Recording, session_id_of, sha256_file
 from kinlog.io.atomic import atomic_write_text, remove_stale_temporaries
+from kinlog.io.cache import active as series_cache
+from kinlog.io.peek import file_key, read_provenance
+from kinlog.io.provenance import session_id_of, sha256_file
 from kinlog.layout import ALIGNED, RAW, REPORT_JSON
 from kinlog.pipeline.config import Pipeline, build_params, canonical_json, params_class, params_json
 from kinlog.pipeline.lock import session_lock
-from kinlog.pipeline.preflight import preflight
 from kinlog.pipeline.steps import Step, baseline_steps, build_steps
 
 log = logging.getLogger(__name__)
@@ -121,10 +122,17 @@ def fuse_task(*args: Any, **kwargs: Any) -> Any:
     return run_fuse(*args, **kwargs)
 
 
+def preflight_task(*args: Any, **kwargs: Any) -> Any:
+    """``kinlog.pipeline.preflight.preflight`` (the pipeline checked against the raw recording)."""
+    from kinlog.pipeline.preflight import preflight
+
+    return preflight(*args, **kwargs)
+
+
 def default_tasks() -> dict[str, Callable[..., Any]]:
     """The real task functions by task name (``Step.task``), each imported on first use."""
     return {"clean": clean_task, "align": align_task, "realign": realign_task, "fuse": fuse_task,
-            "report": run_report, "preflight": preflight}
+            "report": run_report, "preflight": preflight_task}
 
 
 def _task_table(tasks: Mapping[str, Callable[..., Any]] | None) -> dict[str, Callable[..., Any]]:
@@ -157,19 +165,31 @@ def run_session(
     tasks: Mapping[str, Callable[..., Any]] | None = None,
 ) -> SessionRun:
     """``run_steps`` under the session's lock (one writer per session, ``kinlog.pipeline.lock``),
-    after the pipeline is checked against the data (``kinlog.pipeline.preflight``) and the
-    temporaries of killed runs are removed; nothing is written when a check fails.
+    after the pipeline is checked against the data (``kinlog.pipeline.preflight``; not when every
+    step is up to date: a no-op re-run reads no data) and the temporaries of killed runs are
+    removed; nothing is written when a check fails.
 
     Raises OutputError when another run holds the session; as ``run_steps`` otherwise.
     """
     sdir = Path(session_dir)
     _check_session_folder(sdir)
     table = _task_table(tasks)
-    if "preflight" in table:  # a test's table of fake tasks has none
-        table["preflight"](pipeline, sdir / RAW)
+    check = table.get("preflight")  # a test's table of fake tasks has none
+    if check is not None and not _up_to_date(pipeline, sdir, table, force=force, rrd=rrd):
+        check(pipeline, sdir / RAW)
     with session_lock(sdir):
         remove_stale_temporaries(sdir)
         return run_steps(pipeline, sdir, force=force, rrd=rrd, progress=progress, tasks=table)
+
+
+def _up_to_date(pipeline: Pipeline, sdir: Path, table: Mapping[str, Callable[..., Any]], *, force: bool,
+                rrd: bool) -> bool:
+    """Whether every step of the run would be skipped (then the data need not be checked; the
+    files' hashes computed here are not computed again by the walk)."""
+    if force:
+        return False
+    walk = _Walk(sdir, table, pipeline.name, rrd, False, _quiet, _read_run_record(sdir))
+    return all(walk.freshness(step, walk.rrd_path(step))[0] for step in build_steps(pipeline))
 
 
 def run_baselines(session_dir: str | Path, *, force: bool = False,
@@ -187,7 +207,8 @@ def run_baselines(session_dir: str | Path, *, force: bool = False,
     steps = baseline_steps(params_class("clean")(), _recorded_align_params(sdir / ALIGNED), params_class("fuse")())
     with session_lock(sdir):
         walk = _Walk(sdir, _task_table(tasks), "", False, force, _quiet, {})
-        return [walk.run(s) for s in steps if all((sdir / n).exists() for n in s.inputs)]
+        with series_cache():
+            return [walk.run(s) for s in steps if all((sdir / n).exists() for n in s.inputs)]
 
 
 def _recorded_align_params(aligned: Path) -> Any:
@@ -195,7 +216,7 @@ def _recorded_align_params(aligned: Path) -> Any:
     records ones this version cannot rebuild)."""
     cls = params_class("align")
     try:
-        prov = Recording(aligned).provenance if aligned.exists() else None
+        prov = read_provenance(aligned) if aligned.exists() else None
     except KinlogError:
         prov = None
     if prov is None or not prov.params:
@@ -244,7 +265,8 @@ def run_steps(
     _check_session_folder(sdir)
     _check_calibration(pipeline)
     walk = _Walk(sdir, _task_table(tasks), pipeline.name, rrd, force, progress or _quiet, _read_run_record(sdir))
-    runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
+    with series_cache():  # each file decoded at most once, a step's series handed to the next (kinlog.io.cache)
+        runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
     report = sdir / REPORT_JSON
     run = SessionRun(
         session_dir=str(sdir), session_id=_session_id(sdir), pipeline=pipeline.name, stages=runs,
@@ -271,9 +293,25 @@ class _Walk:
     ran: bool = False  # some step ran: a step without provenance (the report) is then stale
 
     def run(self, step: Step) -> StageRun:
+        """Skip or run one step. Interrupted (Ctrl-C, SIGTERM: a BaseException that is not an
+        Exception) after the step's files were renamed into place but before it was reported
+        finished, the step is still reported finished (``progress(step, "ran", ...)``) before the
+        interruption goes on: what the exit line calls finished is what is on disk."""
         out = self.sdir / step.output
-        # the .rrd is named after the output (clean.rrd, aligned.rrd, fused.rrd; DESIGN.md)
-        rrd_path = out.with_suffix(".rrd") if self.rrd and step.rrd and step.has_provenance else None
+        rrd_path = self.rrd_path(step)
+        files = [p for p in (out, rrd_path) if p is not None]
+        before = _versions(files)
+        try:
+            return self._run(step, out, rrd_path)
+        except Exception:
+            raise
+        except BaseException:
+            after = _versions(files)
+            if all(after[p] is not None and after[p] != before[p] for p in files):  # every file is new
+                self.notify(step.name, "ran", "written before the interruption")
+            raise
+
+    def _run(self, step: Step, out: Path, rrd_path: Path | None) -> StageRun:
         fresh, why = (False, "forced") if self.force else self.freshness(step, rrd_path)
         if fresh:
             self.notify(step.name, "skipped", why)
@@ -287,6 +325,11 @@ class _Walk:
         self.ran = True
         self.notify(step.name, "ran", f"{dt:.2f} s")
         return StageRun(step.name, "ran", why, dt, str(out), _plain(summary))
+
+    def rrd_path(self, step: Step) -> Path | None:
+        """The step's .rrd when rerun logs are wanted: named after the output (clean.rrd,
+        aligned.rrd, fused.rrd; DESIGN.md)."""
+        return (self.sdir / step.output).with_suffix(".rrd") if self.rrd and step.rrd and step.has_provenance else None
 
     def freshness(self, step: Step, rrd_path: Path | None) -> tuple[bool, str]:
         if step.has_provenance:
@@ -306,6 +349,11 @@ class _Walk:
     def inputs(self, step: Step) -> dict[str, str]:
         """name -> SHA-256 of the step's inputs that exist."""
         return {n: self.hashes.get(self.sdir / n) for n in step.inputs if (self.sdir / n).exists()}
+
+
+def _versions(paths: list[Path]) -> dict[Path, tuple[str, int, int, int] | None]:
+    """path -> its identity (``kinlog.io.peek.file_key``; None when it does not exist)."""
+    return {p: file_key(p) if p.exists() else None for p in paths}
 
 
 def _check_calibration(pipeline: Pipeline) -> None:
@@ -354,7 +402,7 @@ def _step_is_fresh(step: Step, sdir: Path, rrd_path: Path | None, hashes: _Hashe
     if absent:
         return False, f"no {absent[0]}"  # the task will raise the clear error
     try:
-        prov = Recording(out).provenance
+        prov = read_provenance(out)
     except KinlogError as err:
         return False, f"existing {out.name} is unreadable ({err})"
     if prov is None or prov.stage != step.stage:
@@ -420,7 +468,7 @@ def _read_run_record(sdir: Path) -> dict[str, Any]:
 
 def _session_id(sdir: Path) -> str:
     try:
-        prov = Recording(sdir / RAW).provenance
+        prov = read_provenance(sdir / RAW)
     except KinlogError:
         return ""
     return session_id_of(prov, sdir / RAW)
