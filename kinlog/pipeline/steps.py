@@ -103,7 +103,8 @@ def _clean_steps(pipeline: Any) -> list[Step]:
 def baseline_steps(clean: Any, align: Any, fuse: Any) -> list[Step]:
     """The paper's baselines as steps (no ``.rrd``; report.rrd shows them), from the pipeline's
     clean, align and fuse parameters: the passthrough clean of the clean parameters' class, the
-    session's own align parameters, the fuse parameters' class with the paper's methods. Empty
+    session's own align parameters, the fuse parameters' class with the paper's methods (no
+    Foxglove channels in either: the report reads neither scene). Empty
     when the classes do not define those settings."""
     passthrough = getattr(type(clean), "passthrough", None)
     if not callable(passthrough):
@@ -113,7 +114,7 @@ def baseline_steps(clean: Any, align: Any, fuse: Any) -> list[Step]:
                   rrd=False, paths=(("calibrations_path", ALIGNED),))]
     for fused, method, aligned in BASELINES.values():
         name = "fuse." + fused.split(".")[1]
-        steps.append(Step(name, "fuse", (aligned,), fused, paper_fuse_params(type(fuse), method), rrd=False))
+        steps.append(Step(name, "fuse", (aligned,), fused, no_foxglove(paper_fuse_params(type(fuse), method)), rrd=False))
     return steps
 
 

@@ -46,7 +46,9 @@ def test_step_list_of_each_shipped_pipeline(name, clean):
     # the stages' parameters are the pipeline's; the baselines' are the paper's settings
     assert by["clean"].params == pl.clean and by["align"].params == pl.align and by["fuse"].params == pl.fuse
     assert by["fuse.ro-af"].params.method == "average"
-    assert by["fuse.awf"].params == by["fuse.ro-awf"].params == type(pl.fuse).paper()
+    paper = dataclasses.replace(type(pl.fuse).paper(), foxglove=False)  # the report reads no baseline scene
+    assert by["fuse.awf"].params == by["fuse.ro-awf"].params == paper
+    assert not by["fuse.ro-af"].params.foxglove
     assert by["clean.initial"].params == type(pl.clean).passthrough()
     assert by["align.initial"].params == dataclasses.replace(pl.align, foxglove=False)
     assert by["align.initial"].paths == (("calibrations_path", "aligned.mcap"),)
@@ -97,7 +99,8 @@ def test_baselines_are_files_with_provenance(session):
         assert p.stage == "fuse" and p.params["method"] == method, name
         assert recorded(name) == [(aligned, h(aligned))]
         assert read_fused(session / name)[1] == method
-    assert canonical_json(prov("fused.awf.mcap").params) == params_json(FuseParams.paper())
+    assert canonical_json(prov("fused.awf.mcap").params) == params_json(dataclasses.replace(FuseParams.paper(), foxglove=False))
+    assert not any(t.startswith("/foxglove") for t in Recording(session / "fused.awf.mcap").channels)
 
 
 def test_baseline_files_hold_what_the_stages_compute(session):
