@@ -442,16 +442,35 @@ def cycle_consistency(t_ns: np.ndarray, x: np.ndarray, strikes: np.ndarray, n_po
     t_ns int64 (n,), x float64 (n,) (NaN = missing), strikes int64 heel-strike times of one leg.
     NaN score with fewer than 3 usable strides (see module doc).
     """
+    if len(strikes) < 4:
+        return float("nan"), 0
+    c = stride_cycles(t_ns, x, strikes, n_points, min_cover)
+    if len(c) < 3:
+        return float("nan"), len(c)
+    total = ((c - c.mean()) ** 2).sum()
+    if total <= 0:
+        return float("nan"), len(c)
+    return float(1.0 - ((c - c.mean(axis=0)) ** 2).sum() / total), len(c)
+
+
+def stride_cycles(t_ns: np.ndarray, x: np.ndarray, strikes: np.ndarray, n_points: int = 101,
+                  min_cover: float = 0.8, *, starts: tuple[int, int] | None = None) -> np.ndarray:
+    """The time-normalised cycles of ``cycle_consistency``: float64 (n_cycles, n_points).
+
+    A stride [s0, s1] between consecutive ``strikes`` (int64 ns) counts when it is not longer
+    than 1.6 x the median stride, has >= 5 frames and ``min_cover`` of them valid.
+    ``starts``: only strides whose s0 lies in [start, stop) ns (a time chunk's core).
+    """
     t = np.asarray(t_ns, dtype=np.int64)
     x = np.asarray(x, dtype=np.float64)
     st = np.asarray(strikes, dtype=np.int64)
-    if len(st) < 4:
-        return float("nan"), 0
+    if len(st) < 2:
+        return np.zeros((0, n_points))
     dur = np.diff(st)
     med = np.median(dur)
     cycles = []
     for s0, s1, d in zip(st[:-1], st[1:], dur, strict=True):
-        if d > 1.6 * med:
+        if d > 1.6 * med or (starts is not None and not starts[0] <= s0 < starts[1]):
             continue
         sel = (t >= s0) & (t <= s1)
         v = x[sel]
@@ -461,13 +480,7 @@ def cycle_consistency(t_ns: np.ndarray, x: np.ndarray, strikes: np.ndarray, n_po
         tt = (t[sel][ok] - s0).astype(np.float64)
         grid = np.linspace(0.0, float(d), n_points)
         cycles.append(np.interp(grid, tt, v[ok]))
-    if len(cycles) < 3:
-        return float("nan"), len(cycles)
-    c = np.asarray(cycles)
-    total = ((c - c.mean()) ** 2).sum()
-    if total <= 0:
-        return float("nan"), len(cycles)
-    return float(1.0 - ((c - c.mean(axis=0)) ** 2).sum() / total), len(cycles)
+    return np.asarray(cycles).reshape(-1, n_points)
 
 
 @dataclass

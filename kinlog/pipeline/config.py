@@ -27,7 +27,7 @@ from kinlog.errors import ParameterError
 from kinlog.io.provenance import _jsonable
 from kinlog.params.align import AlignParams
 from kinlog.params.clean import CleanParams
-from kinlog.params.constraints import Params
+from kinlog.params.constraints import Interval, Params, param
 from kinlog.params.fuse import FuseParams
 from kinlog.params.loader import from_table, toml_type_name
 
@@ -44,12 +44,16 @@ class ReportOptions(Params):
     Attributes:
         enabled: run the report after fuse (``report.md``, ``report.json``, ``report.rrd``).
         figures: draw the PNG figures of ``report.md`` (the slowest part of a report).
+        chunk_s: a session longer than this (seconds of log time) is read and measured a chunk
+            at a time, memory independent of its length (``kinlog.report.chunked``; which
+            values combine exactly: docs/report.md); 0 = always whole.
     """
 
     _section = "report"
 
     enabled: bool = True
     figures: bool = True
+    chunk_s: float = param(120.0, Interval(float, 0, None, finite=True))
 
 
 @dataclass(frozen=True)

@@ -141,7 +141,7 @@ def run_report(session_dir: Path, options: Any, *, rrd: bool = True, pipeline: s
     from kinlog.report import write_report
 
     return write_report(Path(session_dir), figures=bool(getattr(options, "figures", True)), rrd=rrd,
-                        pipeline=pipeline)
+                        pipeline=pipeline, chunk_s=float(getattr(options, "chunk_s", 120.0)))
 
 
 # --- running -------------------------------------------------------------------------------

@@ -17,13 +17,14 @@ __all__ = ["METHODS", "Report", "build_report", "write_report"]
 REPORT_JSON = "report.json"
 REPORT_MD = "report.md"
 REPORT_RRD = "report.rrd"
+CHUNK_S = 120.0  # = ReportOptions.chunk_s's default (kinlog.pipeline.config)
 
 
 def write_report(session_dir: str | Path, *, figures: bool = True, rrd: bool = True, pipeline: str = "",
-                 reference: Any = None, reference_options: Any = None) -> dict[str, Any]:
+                 reference: Any = None, reference_options: Any = None, chunk_s: float = CHUNK_S) -> dict[str, Any]:
     """Compute the report of ``session_dir`` and write its files there.
 
-    ``reference`` / ``reference_options``: see ``build_report`` and ``kinlog.report.reference``.
+    ``reference`` / ``reference_options`` / ``chunk_s``: see ``build_report`` and ``kinlog.report.reference``.
 
     Returns a small summary: {"report_json", "report_md", "report_rrd" (or None), "figures":
     [file names], "missing": [what was missing]}.
@@ -35,7 +36,8 @@ def write_report(session_dir: str | Path, *, figures: bool = True, rrd: bool = T
     from kinlog.report.markdown import render_markdown
 
     sdir = Path(session_dir)
-    rep = build_report(sdir, pipeline=pipeline, reference=reference, reference_options=reference_options)
+    rep = build_report(sdir, pipeline=pipeline, reference=reference, reference_options=reference_options,
+                       chunk_s=chunk_s)
     figs: dict[str, str] = {}
     if figures:
         from kinlog.report.figures import write_figures

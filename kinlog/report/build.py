@@ -143,6 +143,35 @@ def series_metrics(sk: Skeletons, path: str, nulls: _Nulls, *, unusable_bones: s
     names, lengths = bone_lengths(pos, js)
     std = nanstd(lengths, axis=0)
     mean = np.array([np.nanmean(c) if np.isfinite(c).any() else np.nan for c in lengths.T])
+    g = gait(sk.t_ns, pos, js, cycle_strikes=cycle_strikes)
+    spread = SeriesSpread(std, mean, nanstd(g.knee_angle_deg["left"]).item(), nanstd(g.knee_angle_deg["right"]).item(),
+                          nanstd(g.step_width_m).item(),
+                          np.nanmean(g.step_width_m) if np.isfinite(g.step_width_m).any() else np.nan, tm.coverage(sk))
+    out = series_json(names, spread, g, stride_json(sk, f"{path}.gait.strides", nulls), path, nulls, unusable_bones)
+    lengths_by_name = {n: lengths[:, i] for i, n in enumerate(names) if n in table1_bones(js)}
+    data = SeriesData(path, sk.t_ns, g.knee_angle_deg["left"], g.knee_angle_deg["right"], g.step_width_m,
+                      lengths_by_name, knee_flexion(pos, js, "left", axes=g.axes),
+                      knee_flexion(pos, js, "right", axes=g.axes))
+    return out, data, g
+
+
+@dataclass(frozen=True)
+class SeriesSpread:
+    """The per-frame statistics of one series: ``bone_std``/``bone_mean`` float64 (n_bones,) m
+    (``bone_table`` order), knee angle std (deg) per side, step width std and mean (m), coverage."""
+
+    bone_std: np.ndarray
+    bone_mean: np.ndarray
+    knee_std_left: float
+    knee_std_right: float
+    step_std: float
+    step_mean: float
+    coverage: float
+
+
+def series_json(names: list[str], sp: SeriesSpread, g: GaitResult, strides: dict[str, Any], path: str,
+                nulls: _Nulls, unusable_bones: set[str] | None = None) -> dict[str, Any]:
+    """``<series>`` of report.json from its statistics (``series_metrics``; the chunked report)."""
     unusable_bones = unusable_bones or set()
     bstd: dict[str, float | None] = {}
     bmean: dict[str, float | None] = {}
@@ -151,28 +180,21 @@ def series_metrics(sk: Skeletons, path: str, nulls: _Nulls, *, unusable_bones: s
             bstd[n] = None
             nulls.null(f"{path}.bone_length_std_m.{n}", UNUSABLE)
         else:
-            bstd[n] = nulls.val(std[i], f"{path}.bone_length_std_m.{n}", "fewer than two frames with both joints valid")
-        bmean[n] = nulls.val(mean[i], f"{path}.bone_length_mean_m.{n}", "no frame with both joints valid")
-    g = gait(sk.t_ns, pos, js, cycle_strikes=cycle_strikes)
+            bstd[n] = nulls.val(sp.bone_std[i], f"{path}.bone_length_std_m.{n}",
+                                "fewer than two frames with both joints valid")
+        bmean[n] = nulls.val(sp.bone_mean[i], f"{path}.bone_length_mean_m.{n}", "no frame with both joints valid")
     no_knee = "knee angle undefined (hip, knee or ankle never valid together)"
-    out: dict[str, Any] = {
+    return {
         "bone_length_std_m": bstd,
         "bone_length_mean_m": bmean,
-        "knee_angle_std_deg": nulls.val(nanstd(g.knee_angle_deg["left"]).item(), f"{path}.knee_angle_std_deg", no_knee),
-        "knee_angle_right_std_deg": nulls.val(nanstd(g.knee_angle_deg["right"]).item(),
-                                              f"{path}.knee_angle_right_std_deg", no_knee),
-        "step_width_std_m": nulls.val(nanstd(g.step_width_m).item(), f"{path}.step_width_std_m",
+        "knee_angle_std_deg": nulls.val(sp.knee_std_left, f"{path}.knee_angle_std_deg", no_knee),
+        "knee_angle_right_std_deg": nulls.val(sp.knee_std_right, f"{path}.knee_angle_right_std_deg", no_knee),
+        "step_width_std_m": nulls.val(sp.step_std, f"{path}.step_width_std_m",
                                       "; ".join(g.notes) or "feet never valid together"),
-        "step_width_mean_m": nulls.val(np.nanmean(g.step_width_m) if np.isfinite(g.step_width_m).any() else np.nan,
-                                       f"{path}.step_width_mean_m", "feet never valid together"),
-        "coverage": nulls.val(tm.coverage(sk), f"{path}.coverage", "empty series"),
-        "gait": {**_gait_json(g, f"{path}.gait", nulls), "strides": stride_json(sk, f"{path}.gait.strides", nulls)},
+        "step_width_mean_m": nulls.val(sp.step_mean, f"{path}.step_width_mean_m", "feet never valid together"),
+        "coverage": nulls.val(sp.coverage, f"{path}.coverage", "empty series"),
+        "gait": {**_gait_json(g, f"{path}.gait", nulls), "strides": strides},
     }
-    lengths_by_name = {n: lengths[:, i] for i, n in enumerate(names) if n in table1_bones(js)}
-    data = SeriesData(path, sk.t_ns, g.knee_angle_deg["left"], g.knee_angle_deg["right"], g.step_width_m,
-                      lengths_by_name, knee_flexion(pos, js, "left", axes=g.axes),
-                      knee_flexion(pos, js, "right", axes=g.axes))
-    return out, data, g
 
 
 def _gait_json(g: GaitResult, path: str, nulls: _Nulls) -> dict[str, Any]:
@@ -217,17 +239,28 @@ def outlier_shares(sk: Skeletons, reported: np.ndarray | None = None,
     UNUSABLE_JOINT, so the share before that is taken from the cleaner's own per-joint counts
     (``counts``: joint -> {"rejected", "reported"}, clean.mcap's summary) when present, else NaN.
     """
+    n, called, blanket = outlier_counts(sk, reported)
+    return shares_from_counts(sk.joint_set, n, called, blanket, counts)
+
+
+def outlier_counts(sk: Skeletons, reported: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(reported int (n_joints,), called outliers int (n_joints,), marked unusable bool (n_joints,))
+    of a cleaned series (``outlier_shares``); sums (and any) over time windows combine exactly."""
     present = (sk.reason != Reason.MISSING) if reported is None else np.asarray(reported, dtype=bool)
     called = tm.outlier_mask(sk.reason) & present
-    n = present.sum(axis=0)
+    return present.sum(axis=0), called.sum(axis=0), (sk.reason == Reason.UNUSABLE_JOINT).any(axis=0)
+
+
+def shares_from_counts(js: JointSet, n: np.ndarray, called: np.ndarray, blanket: np.ndarray,
+                       counts: _Counts | None = None) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
+    """``outlier_shares`` from ``outlier_counts`` (summed over windows)."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        share = np.where(n > 0, called.sum(axis=0) / np.maximum(n, 1), np.nan)
-    blanket = (sk.reason == Reason.UNUSABLE_JOINT).any(axis=0)
+        share = np.where(n > 0, called / np.maximum(n, 1), np.nan)
     why: dict[int, str] = {}
     for j in np.flatnonzero(n == 0):
         why[int(j)] = "joint never reported"
     for j in np.flatnonzero(blanket & (n > 0)):
-        c = (counts or {}).get(sk.joint_set.joints[j])
+        c = (counts or {}).get(js.joints[j])
         if c and c.get("reported"):
             share[j] = c.get("rejected", 0) / c["reported"]
         else:
@@ -422,11 +455,13 @@ def _settings(sess: _Session, nulls: _Nulls) -> _Settings:
 
 
 def build_report(session_dir: str | Path, *, pipeline: str = "", reference: ReferenceSeries | None = None,
-                 reference_options: ReferenceOptions | None = None) -> Report:
+                 reference_options: ReferenceOptions | None = None, chunk_s: float = 0.0) -> Report:
     """Compute the whole report of a session folder (nothing is written).
 
     ``reference``: an external reference skeleton to compare against (default: the session's
-    reference.mcap, if any; see ``kinlog.report.reference``).
+    reference.mcap, if any; see ``kinlog.report.reference``). ``chunk_s``: a session longer
+    than this many seconds is read and measured a chunk at a time (``kinlog.report.chunked``:
+    memory independent of its length; no reference section); 0 = always whole.
 
     Raises:
         InputError: ``session_dir`` is not a folder, or it holds none of the stage files.
@@ -436,6 +471,13 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
         raise InputError(f"{sdir}: not a session folder")
     if not any((sdir / f).exists() for f in FILES.values()):
         raise InputError(f"{sdir}: no raw.mcap, clean.mcap, aligned.mcap or fused.mcap in the folder")
+    if chunk_s > 0:
+        from kinlog.report.chunked import plan
+
+        if len(plan(sdir, chunk_s)) > 1:
+            from kinlog.report.chunked_build import build_chunked
+
+            return build_chunked(sdir, chunk_s, pipeline=pipeline)
     sess = _load(sdir)
     nulls = _Nulls()
     rep = Report(data={}, session_id=sess.session_id, session_dir=sdir, weights=sess.weights)
@@ -679,46 +721,65 @@ def _truth_section(sess: _Session, ref: str | None, nulls: _Nulls,
             strict = strict + st
             usable = usable + su
             ps = f"truth.outliers.per_sensor.{s}"
-            out["outliers"]["per_sensor"][s] = {
-                "precision": nulls.val(sc.precision, f"{ps}.precision", "no outlier called"),
-                "recall": nulls.val(sc.recall, f"{ps}.recall", "no injected gross fault"),
-                "strict_precision": nulls.val(st.precision, f"{ps}.strict_precision", "no outlier called"),
-                "strict_recall": nulls.val(st.recall, f"{ps}.strict_recall", "no gross joint-frame"),
-                "usable_precision": nulls.val(su.precision, f"{ps}.usable_precision",
-                                              "no outlier called on usable joints"),
-                "usable_recall": nulls.val(su.recall, f"{ps}.usable_recall",
-                                           "no injected gross fault on usable joints"),
-                "tp": sc.tp, "fp": sc.fp, "fn": sc.fn,
-            }
-        o = out["outliers"]
-        o["precision"] = nulls.val(total.precision, "truth.outliers.precision", "no outlier called")
-        o["recall"] = nulls.val(total.recall, "truth.outliers.recall", "no injected gross fault")
-        o["strict_precision"] = nulls.val(strict.precision, "truth.outliers.strict_precision", "no outlier called")
-        o["strict_recall"] = nulls.val(strict.recall, "truth.outliers.strict_recall", "no gross joint-frame")
-        o["usable_precision"] = nulls.val(usable.precision, "truth.outliers.usable_precision",
-                                          "no outlier called on usable joints")
-        o["usable_recall"] = nulls.val(usable.recall, "truth.outliers.usable_recall",
-                                       "no injected gross fault on usable joints")
-        o.update({"tp": total.tp, "fp": total.fp, "fn": total.fn,
-                  "positive_faults": "precision: GROSS; recall: GROSS & (SPIKE|OCCLUDED_SNAP|OCCLUDED_DRIFT)"})
+            out["outliers"]["per_sensor"][s] = _score_json(sc, st, su, ps, nulls)
+        _score_totals(out["outliers"], total, strict, usable, nulls)
     if sess.calibrations is None or ref is None:
         nulls.null("truth.calibration", "aligned.mcap missing or unreadable")
         nulls.null("truth.clock_offset_error_s", "aligned.mcap missing or unreadable")
         return out
-    for s, cal in sess.calibrations.items():
+    clean = sess.clean
+    _calibration_json(out, truth, sess.calibrations,
+                      lambda s: clean[s].t_ns if clean and s in clean else truth.host_t_ns.get(s), nulls)
+    return out
+
+
+def _calibration_json(out: dict[str, Any], truth: Truth, calibrations: Mapping[str, Calibration],
+                      host_of: Callable[[str], np.ndarray | None], nulls: _Nulls) -> None:
+    """``truth.calibration`` and ``truth.clock_offset_error_s``; ``host_of(s)``: s's cleaned host stamps."""
+    for s, cal in calibrations.items():
         if s not in truth.poses or cal.reference not in truth.poses:
             nulls.null(f"truth.calibration.{s}", "truth has no pose of this sensor")
             continue
         rot, tr = tm.transform_error(cal.transform, tm.true_relative_transform(truth, s, cal.reference))
         out["calibration"][s] = {"rotation_deg": rot, "translation_m": tr}
-        host = sess.clean[s].t_ns if sess.clean and s in sess.clean else truth.host_t_ns.get(s)
+        host = host_of(s)
         if host is None or len(host) == 0:
             out["clock_offset_error_s"][s] = None
             nulls.null(f"truth.clock_offset_error_s.{s}", "no frames of this sensor")
         else:
             out["clock_offset_error_s"][s] = nulls.val(tm.clock_offset_error_s(truth, cal, host),
                                                        f"truth.clock_offset_error_s.{s}", "undefined")
-    return out
+
+
+def _score_json(sc: tm.OutlierScore, st: tm.OutlierScore, su: tm.OutlierScore, ps: str,
+                nulls: _Nulls) -> dict[str, Any]:
+    """``truth.outliers.per_sensor.<s>`` of its headline, strict and usable-joint scores."""
+    return {
+        "precision": nulls.val(sc.precision, f"{ps}.precision", "no outlier called"),
+        "recall": nulls.val(sc.recall, f"{ps}.recall", "no injected gross fault"),
+        "strict_precision": nulls.val(st.precision, f"{ps}.strict_precision", "no outlier called"),
+        "strict_recall": nulls.val(st.recall, f"{ps}.strict_recall", "no gross joint-frame"),
+        "usable_precision": nulls.val(su.precision, f"{ps}.usable_precision",
+                                      "no outlier called on usable joints"),
+        "usable_recall": nulls.val(su.recall, f"{ps}.usable_recall",
+                                   "no injected gross fault on usable joints"),
+        "tp": sc.tp, "fp": sc.fp, "fn": sc.fn,
+    }
+
+
+def _score_totals(o: dict[str, Any], total: tm.OutlierScore, strict: tm.OutlierScore, usable: tm.OutlierScore,
+                  nulls: _Nulls) -> None:
+    """The session's outlier scores into ``truth.outliers``."""
+    o["precision"] = nulls.val(total.precision, "truth.outliers.precision", "no outlier called")
+    o["recall"] = nulls.val(total.recall, "truth.outliers.recall", "no injected gross fault")
+    o["strict_precision"] = nulls.val(strict.precision, "truth.outliers.strict_precision", "no outlier called")
+    o["strict_recall"] = nulls.val(strict.recall, "truth.outliers.strict_recall", "no gross joint-frame")
+    o["usable_precision"] = nulls.val(usable.precision, "truth.outliers.usable_precision",
+                                      "no outlier called on usable joints")
+    o["usable_recall"] = nulls.val(usable.recall, "truth.outliers.usable_recall",
+                                   "no injected gross fault on usable joints")
+    o.update({"tp": total.tp, "fp": total.fp, "fn": total.fn,
+              "positive_faults": "precision: GROSS; recall: GROSS & (SPIKE|OCCLUDED_SNAP|OCCLUDED_DRIFT)"})
 
 
 def _match_frames(t_ns: np.ndarray, host: np.ndarray | None) -> np.ndarray | None:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.io.atomic import atomic_path
-from kinlog.joints import find_joint, has_joint
+from kinlog.metrics.weights import weight_lines
 from kinlog.report.build import METHODS, Report
 from kinlog.report.reference_view import bland_altman_figure
 
@@ -135,30 +135,24 @@ def bone_spread_figure(rep: Report, path: Path) -> bool:
 
 
 def weights_figure(rep: Report, path: Path) -> bool:
-    w = rep.weights
-    if w is None or w.weights.size == 0:
+    lines = weight_lines(rep.weights, rep.joint_set, rep.extra)
+    if lines is None:
         return False
+    t_ns, sensors, mean, knee = lines
     plt = _plt()
-    t = _t(w.t_ns, int(w.t_ns[0]))
+    t = _t(t_ns, int(t_ns[0]))
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    used = np.where(w.weights > 0, w.weights, np.nan)
-    js = rep.joint_set
-    knee = find_joint(js, "knee_left") if js is not None and has_joint(js, "knee_left") else None
-    for i, s in enumerate(w.sensors):
-        col = used[:, i]
-        ok = np.isfinite(col).any(axis=1)
-        mean = np.full(len(t), np.nan)
-        mean[ok] = np.nanmean(col[ok], axis=1)
-        axes[0].plot(*envelope(t, mean), lw=0.8, label=s)
+    for i, s in enumerate(sensors):
+        axes[0].plot(*envelope(t, mean[:, i]), lw=0.8, label=s)
         if knee is not None:
-            axes[1].plot(*envelope(t, w.weights[:, i, knee]), lw=0.8, label=s)
+            axes[1].plot(*envelope(t, knee[:, i]), lw=0.8, label=s)
     axes[0].set_title("kinlog fusion: mean weight of each sensor over the joints it contributes",
                       fontsize=9, loc="left")
     axes[1].set_title("weight of each sensor for the left knee", fontsize=9, loc="left")
     for ax in axes:
         ax.set_ylabel("weight")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=min(5, len(w.sensors)))
+    axes[0].legend(fontsize=8, ncol=min(5, len(sensors)))
     axes[1].set_xlabel("time (s)")
     fig.tight_layout()
     _save(fig, path)

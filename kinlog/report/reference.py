@@ -145,7 +145,11 @@ def strides_of(sk: Skeletons) -> StrideTable:
 def stride_json(sk: Skeletons, path: str, nulls: Any) -> dict[str, Any]:
     """``<series>.gait.strides``: {"n_strides", "parameters": {param: summary}} (see
     ``kinlog.metrics.gait_events.summarise``)."""
-    table = strides_of(sk)
+    return stride_table_json(strides_of(sk), path, nulls)
+
+
+def stride_table_json(table: StrideTable, path: str, nulls: Any) -> dict[str, Any]:
+    """``stride_json`` of a stride table (a chunked report's tables joined)."""
     why = "; ".join(table.notes) or "too few strides with this parameter defined"
     return {"n_strides": len(table),
             "parameters": _json(summarise(table), f"{path}.parameters", nulls, why)}

@@ -17,7 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
 import rerun.blueprint as rrb
 
 from kinlog.viz.rr import FUSED_COLOR, TIMELINE, TRUTH_COLOR, RrdOut, sensor_color
@@ -39,6 +38,8 @@ def slug(name: str) -> str:
 
 def write_report_rrd(rep: Report, path: str | Path, session: SessionInfo | None = None) -> Path:
     """Write report.rrd of a computed report; returns the path."""
+    from kinlog.metrics.weights import weight_lines
+
     ref = rep.data["session"].get("reference")
     series = []
     if ref and f"{ref}/initial" in rep.series:
@@ -56,17 +57,13 @@ def write_report_rrd(rep: Report, path: str | Path, session: SessionInfo | None 
             out.send_scalars(out.entity("step_width", key), s.t_ns, s.step_width_m, color, label)
             for bone, v in s.bone_lengths_m.items():
                 out.send_scalars(out.entity("bone_length", bone, key), s.t_ns, v, color, label)
-        w = rep.weights
-        if w is not None and w.weights.size:
-            used = np.where(w.weights > 0, w.weights, np.nan)
-            order = list(rep.data["session"].get("sensors") or w.sensors)
-            for i, sensor in enumerate(w.sensors):
+        lines = weight_lines(rep.weights, rep.joint_set, rep.extra)
+        if lines is not None:
+            t_ns, sensors, mean, _ = lines
+            order = list(rep.data["session"].get("sensors") or sensors)
+            for i, sensor in enumerate(sensors):
                 color = sensor_color(out.sensor_class(sensor, order.index(sensor) if sensor in order else i))
-                col = used[:, i]
-                ok = np.isfinite(col).any(axis=1)
-                mean = np.full(len(w.t_ns), np.nan)
-                mean[ok] = np.nanmean(col[ok], axis=1)
-                out.send_scalars(out.entity("weights", sensor), w.t_ns, mean, color, sensor)
+                out.send_scalars(out.entity("weights", sensor), t_ns, mean[:, i], color, sensor)
         out.rec.send_blueprint(stage_blueprint(), make_active=False, make_default=True)
     return Path(path)
 
