@@ -1,7 +1,7 @@
 """The chunked report (kinlog.report.chunked) against the whole-session report of one session.
 
 A 45 s simulated 5-sensor session through the default pipeline; its report with chunk_s = 12
-(3 chunks, read with 12 s lead and 5 s trail) vs chunk_s = 0 (whole). Exact statistics (sums,
+(4 chunks, read with 12 s lead and 5 s trail) vs chunk_s = 0 (whole). Exact statistics (sums,
 counts, moments) agree to 1e-9; the approximate ones (per-chunk walking axes and heel strikes,
 per-chunk fusions for leave-one-out, the truth clock fit per window) within the tolerances
 asserted below, which docs/report.md states.
@@ -26,7 +26,7 @@ DURATION_S = 45.0
 def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from kinlog.adapters.simulate.config import SimConfig
     from kinlog.pipeline.config import ReportOptions, default_pipeline
-    from kinlog.pipeline.runner import run_session
+    from kinlog.pipeline.runner import run_baselines, run_session
     from kinlog.tasks.simulate import run_simulate
 
     sdir = tmp_path_factory.mktemp("chunked") / "s"
@@ -35,6 +35,7 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pl = default_pipeline()
     pl = type(pl)(pl.name, pl.clean, pl.align, pl.fuse, ReportOptions(enabled=False))
     run_session(pl, sdir, rrd=False)
+    run_baselines(sdir)
     return sdir
 
 
@@ -63,7 +64,7 @@ def _close(a: Any, b: Any, rel: float, abs_: float = 0.0) -> bool:
 
 
 def test_plan_has_several_chunks(session: Path) -> None:
-    assert len(chunked_mod.plan(session, CHUNK_S)) == 3
+    assert len(chunked_mod.plan(session, CHUNK_S)) == 4  # 0-45 s (raw.mcap's truth starts at 0)
     assert len(chunked_mod.plan(session, 120.0)) == 1
 
 
@@ -79,9 +80,11 @@ def test_exact_statistics_agree(reports: tuple[Any, Any]) -> None:
     assert len(paths) >= 10 and paths == _series_paths(c)
     n = 0
     for p in paths:
+        # the truth series is resampled on each window's own fit of the clocks: approximate, below
+        tol = 1e-6 if p == "truth.series" else 1e-9
         for key in ("bone_length_std_m", "bone_length_mean_m"):
             for bone, v in _get(w, p)[key].items():
-                assert _close(v, _get(c, p)[key][bone], 1e-9, 1e-12), (p, key, bone)
+                assert _close(v, _get(c, p)[key][bone], tol, tol), (p, key, bone)  # m
                 n += 1
     for p in paths:
         if p == "truth.series":
@@ -144,7 +147,7 @@ def test_figures_and_rrd_series_are_decimated(reports: tuple[Any, Any]) -> None:
     for k, s in ch.series.items():
         assert len(s.t_ns) <= 4000
         assert len(s.t_ns) == len(s.knee_flexion_left_deg) == len(s.step_width_m)
-        if len(whole.series[k].t_ns) <= 4000:  # a short series keeps every sample (one chunk after another)
+        if k != "truth" and len(whole.series[k].t_ns) <= 4000:  # a short series keeps every sample (one chunk after another)
             assert np.array_equal(s.t_ns, whole.series[k].t_ns)
             np.testing.assert_allclose(s.knee_left_deg, whole.series[k].knee_left_deg, rtol=1e-12)
             # the flexion's sign comes from the chunk's walking axes; its size from the angle alone
