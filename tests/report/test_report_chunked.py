@@ -147,7 +147,7 @@ def test_figures_and_rrd_series_are_decimated(reports: tuple[Any, Any]) -> None:
     for k, s in ch.series.items():
         assert len(s.t_ns) <= 4000
         assert len(s.t_ns) == len(s.knee_flexion_left_deg) == len(s.step_width_m)
-        if k != "truth" and len(whole.series[k].t_ns) <= 4000:  # a short series keeps every sample (one chunk after another)
+        if k != "truth" and len(whole.series[k].t_ns) <= 4000:  # a short series keeps every sample
             assert np.array_equal(s.t_ns, whole.series[k].t_ns)
             np.testing.assert_allclose(s.knee_left_deg, whole.series[k].knee_left_deg, rtol=1e-12)
             # the flexion's sign comes from the chunk's walking axes; its size from the angle alone
