@@ -47,10 +47,11 @@ from kinlog.joints import JointSet
 from kinlog.layout import ALIGNED, ALIGNED_INITIAL, BASELINES, CLEAN, CLEAN_INITIAL, FUSED, RAW
 from kinlog.metrics import truth as tm
 from kinlog.metrics.bones import bone_lengths, bone_table, nanstd, table1_bones
-from kinlog.metrics.gait import GaitResult, gait, knee_flexion
+from kinlog.metrics.gait import GaitResult, gait, knee_flexion, toe_offs
+from kinlog.metrics.gait_events import GaitEvents, stride_table
 from kinlog.metrics.loo import leave_one_out
 from kinlog.metrics.reference import ReferenceSeries
-from kinlog.report.reference import REFERENCE_FILE, ReferenceOptions, add_reference, load_reference, stride_json
+from kinlog.report.reference import REFERENCE_FILE, ReferenceOptions, add_reference, load_reference, stride_table_json
 from kinlog.stages.clean.two_others import RULE_NAMES as CROSS_VIEW_RULES
 from kinlog.types import Calibration, Correction, Fault, FusionWeights, Reason, Skeletons, Truth
 
@@ -147,7 +148,11 @@ def series_metrics(sk: Skeletons, path: str, nulls: _Nulls, *, unusable_bones: s
     spread = SeriesSpread(std, mean, nanstd(g.knee_angle_deg["left"]).item(), nanstd(g.knee_angle_deg["right"]).item(),
                           nanstd(g.step_width_m).item(),
                           np.nanmean(g.step_width_m) if np.isfinite(g.step_width_m).any() else np.nan, tm.coverage(sk))
-    out = series_json(names, spread, g, stride_json(sk, f"{path}.gait.strides", nulls), path, nulls, unusable_bones)
+    # the strides from gait()'s axes and heel strikes (what stride_json(sk) would find again)
+    events = GaitEvents(g.heel_strikes_ns, {s: toe_offs(sk.t_ns, pos, js, s, axes=g.axes) for s in ("left", "right")})
+    strides = stride_table_json(stride_table(sk.t_ns, pos, js, events=events, axes=g.axes), f"{path}.gait.strides",
+                                nulls)
+    out = series_json(names, spread, g, strides, path, nulls, unusable_bones)
     lengths_by_name = {n: lengths[:, i] for i, n in enumerate(names) if n in table1_bones(js)}
     data = SeriesData(path, sk.t_ns, g.knee_angle_deg["left"], g.knee_angle_deg["right"], g.step_width_m,
                       lengths_by_name, knee_flexion(pos, js, "left", axes=g.axes),
