@@ -112,6 +112,7 @@ class Reader:
         got = self._get(FUSED, FUSED, functools.partial(read_fused, p / FUSED, window=w))
         if got is not None:
             out.fused, self.fused_method = got[0], got[1]
+        if out.fused is not None and out.fused.n_frames:  # read_weights of no message fails to decode
             out.weights = self._get(FUSED + "#weights", f"{FUSED} /fused/weights",
                                     functools.partial(read_weights, p / FUSED, window=w))
         for m, (name, _, _) in BASELINES.items():
