@@ -114,7 +114,8 @@ def baseline_steps(clean: Any, align: Any, fuse: Any) -> list[Step]:
                   rrd=False, paths=(("calibrations_path", ALIGNED),))]
     for fused, method, aligned in BASELINES.values():
         name = "fuse." + fused.split(".")[1]
-        steps.append(Step(name, "fuse", (aligned,), fused, no_foxglove(paper_fuse_params(type(fuse), method)), rrd=False))
+        params = no_foxglove(paper_fuse_params(type(fuse), method))
+        steps.append(Step(name, "fuse", (aligned,), fused, params, rrd=False))
     return steps
 
 

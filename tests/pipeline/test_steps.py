@@ -99,7 +99,8 @@ def test_baselines_are_files_with_provenance(session):
         assert p.stage == "fuse" and p.params["method"] == method, name
         assert recorded(name) == [(aligned, h(aligned))]
         assert read_fused(session / name)[1] == method
-    assert canonical_json(prov("fused.awf.mcap").params) == params_json(dataclasses.replace(FuseParams.paper(), foxglove=False))
+    paper = dataclasses.replace(FuseParams.paper(), foxglove=False)
+    assert canonical_json(prov("fused.awf.mcap").params) == params_json(paper)
     assert not any(t.startswith("/foxglove") for t in Recording(session / "fused.awf.mcap").channels)
 
 
