@@ -41,22 +41,38 @@ LEAD_S = 12.0  # > the fusion's 10 s causal windows, > a stride
 TRAIL_S = 5.0  # > the longest stride (2.5 s) and the gait filters' edge effects
 
 
-def session_span(sdir: Path) -> tuple[int, int] | None:
-    """(first, last) log time, int64 ns, over the session's stage files (summaries only); None
-    when none can be opened."""
-    spans = []
-    for name in (FUSED, ALIGNED, CLEAN, RAW):
+FAR_CLOCKS_S = 10.0  # host clocks further than this from the reference timeline: one window (align's rule)
+
+
+def _recordings(sdir: Path, names: tuple[str, ...]) -> list[Recording]:
+    out = []
+    for name in names:
         p = sdir / name
         if p.exists():
             try:
-                rec = Recording(p)
+                out.append(Recording(p))
             except KinlogError:
                 continue
-            if rec.message_count:
-                spans.append((rec.start_ns, rec.end_ns))
+    return out
+
+
+def session_span(sdir: Path, names: tuple[str, ...] = (FUSED, ALIGNED, CLEAN, CLEAN_INITIAL, RAW)
+                 ) -> tuple[int, int] | None:
+    """(first, last) log time, int64 ns, over the files ``names`` of the session (summaries
+    only); None when none can be opened or holds a message."""
+    spans = [(rec.start_ns, rec.end_ns) for rec in _recordings(sdir, names) if rec.message_count]
     if not spans:
         return None
     return min(a for a, _ in spans), max(b for _, b in spans)
+
+
+def host_clocks_far(sdir: Path, start_ns: int) -> bool:
+    """Whether a channel of raw.mcap, clean.mcap or clean.initial.mcap (host clocks) starts more
+    than ``FAR_CLOCKS_S`` from ``start_ns`` (the reference timeline): a window of the reference
+    timeline is then not the same window of those files."""
+    far = FAR_CLOCKS_S * 1e9
+    return any(abs(ch.start_ns - start_ns) > far for rec in _recordings(sdir, (RAW, CLEAN, CLEAN_INITIAL))
+               for ch in rec.channels.values() if ch.count)
 
 
 @dataclass
@@ -124,10 +140,14 @@ class Reader:
 
 
 def plan(sdir: Path, chunk_s: float) -> list[Chunk]:
-    """The session's chunks (one when it is no longer than ``chunk_s``)."""
+    """The session's chunks: one when it is no longer than ``chunk_s``, or when its host clocks
+    are far from the reference timeline (``host_clocks_far``; the whole-session report then)."""
     span = session_span(sdir)
     if span is None:
         raise InputError(f"{sdir}: no readable raw.mcap, clean.mcap, aligned.mcap or fused.mcap")
+    ref = session_span(sdir, (FUSED,)) or session_span(sdir, (ALIGNED,))
+    if ref is not None and host_clocks_far(sdir, ref[0]):
+        chunk_s = 0.0
     return plan_chunks(span[0], span[1], chunk_s, lead_s=LEAD_S, trail_s=TRAIL_S)
 
 
