@@ -416,6 +416,17 @@ def _intervals_s(strikes: list[np.ndarray]) -> np.ndarray:
     return iv[iv <= 1.6 * med]  # a longer interval spans a missed strike or a gap
 
 
+def set_stride_time(res: GaitResult) -> None:
+    """``res.stride_time_s`` (s, median stride interval) and ``res.cadence_steps_per_min`` from
+    ``res.heel_strikes_ns``, or a note when there are fewer than two strikes per foot."""
+    iv = _intervals_s(list(res.heel_strikes_ns.values()))
+    if iv.size:
+        res.stride_time_s = float(np.median(iv))
+        res.cadence_steps_per_min = 120.0 / res.stride_time_s
+    else:
+        res.notes.append("no heel strikes found (fewer than two per foot)")
+
+
 def knee_rom_per_cycle(t_ns: np.ndarray, angle: np.ndarray, strikes: np.ndarray, min_cover: float = 0.8) -> np.ndarray:
     """Range of motion (deg) of a knee angle series in each stride [strike_i, strike_i+1).
 
@@ -521,12 +532,7 @@ def gait(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, valid: np.ndarra
         res.notes.append("walking direction undetermined (spine, hips or feet never valid)")
     for side in ("left", "right"):
         res.heel_strikes_ns[side] = heel_strikes(t, pos, js, side, axes=axes)
-    iv = _intervals_s(list(res.heel_strikes_ns.values()))
-    if iv.size:
-        res.stride_time_s = float(np.median(iv))
-        res.cadence_steps_per_min = 120.0 / res.stride_time_s
-    else:
-        res.notes.append("no heel strikes found (fewer than two per foot)")
+    set_stride_time(res)
     for side in ("left", "right"):
         ang = res.knee_angle_deg[side]
         res.knee_rom_deg[side] = knee_rom_per_cycle(t, ang, res.heel_strikes_ns[side])

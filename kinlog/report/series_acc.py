@@ -30,12 +30,12 @@ from kinlog.metrics.combine import CycleSums, Moments
 from kinlog.metrics.gait import (
     BodyAxes,
     GaitResult,
-    _intervals_s,
     body_axes,
     heel_strikes,
     knee_angle,
     knee_flexion,
     knee_rom_per_cycle,
+    set_stride_time,
     step_width,
     stride_cycles,
     toe_offs,
@@ -174,12 +174,7 @@ class SeriesAcc:
         res = GaitResult(np.zeros(0, np.int64), {s: np.zeros(0) for s in SIDES}, np.zeros(0),
                          BodyAxes(nan, nan, nan, src), notes=list(self.notes))
         res.heel_strikes_ns = self.heel_strikes()
-        iv = _intervals_s(list(res.heel_strikes_ns.values()))
-        if iv.size:
-            res.stride_time_s = float(np.median(iv))
-            res.cadence_steps_per_min = 120.0 / res.stride_time_s
-        else:
-            res.notes.append("no heel strikes found (fewer than two per foot)")
+        set_stride_time(res)
         for s in SIDES:
             res.knee_rom_deg[s] = np.concatenate(self.rom[s]) if self.rom[s] else np.zeros(0)
             res.periodicity[s] = self.cycles[s].score()
