@@ -421,8 +421,13 @@ def encode_weights(w: FusionWeights) -> list[tuple[int, bytes]]:
 
 
 def decode_weights(datas: Sequence[bytes]) -> FusionWeights:
+    """The weights of the messages; no message (a time window with none) is an empty series
+    (0 frames, 0 sensors, 0 joints)."""
     n = len(datas)
-    first = pb.FusionWeights.FromString(datas[0]) if n else pb.FusionWeights()
+    if n == 0:
+        z = np.zeros((0, 0, 0))
+        return FusionWeights(sensors=(), t_ns=np.zeros(0, dtype=np.int64), weights=z, variances=z.copy())
+    first = pb.FusionWeights.FromString(datas[0])
     sensors = tuple(first.sensors)
     ns = len(sensors)
     nj = len(first.weight) // ns if ns else 0

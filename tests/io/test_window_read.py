@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinlog.io import McapOut, Provenance, Recording, integrity, read_fused, read_raw, read_skeletons
-from kinlog.types import Skeletons
+from kinlog.io import McapOut, Provenance, Recording, integrity, read_fused, read_raw, read_skeletons, read_weights
+from kinlog.types import FusionWeights, Skeletons
 from tests.conftest import make_raw
 
 T0 = 1_700_000_000_000_000_000
@@ -24,6 +24,8 @@ def _session(tmp_path, rng):
         for s in sk.values():
             out.write_skeletons("aligned", s)
         out.write_fused(sk["kinect1"], "median", np.ones((n, j), dtype=np.uint8))
+        out.write_weights(FusionWeights(sensors=("kinect1", "kinect2"), t_ns=t, weights=rng.random((n, 2, j)),
+                                        variances=rng.random((n, 2, j))))
     return path, t, sk
 
 
@@ -46,6 +48,10 @@ def test_window_outside_the_recording_is_empty(tmp_path, rng):
     path, t, _sk = _session(tmp_path, rng)
     got = read_skeletons(path, "aligned", window=(int(t[-1]) + 1, int(t[-1]) + 10**9))
     assert {s: g.n_frames for s, g in got.items()} == {"kinect1": 0, "kinect2": 0}
+    w = read_weights(path, window=(int(t[-1]) + 1, int(t[-1]) + 10**9))
+    assert w.t_ns.shape == (0,) and w.weights.shape[0] == 0 and w.variances.shape[0] == 0
+    inside = read_weights(path, window=(int(t[10]), int(t[20])))
+    assert inside.weights.shape == (10, 2, 25) and inside.sensors == ("kinect1", "kinect2")
 
 
 def test_window_reads_only_its_chunks(tmp_path, rng, monkeypatch):
