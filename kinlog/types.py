@@ -12,6 +12,7 @@ Conventions (written once, used everywhere):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from enum import IntEnum, IntFlag
 from typing import Any
@@ -96,6 +97,9 @@ class RawBodies:
         return int(self.body_id.shape[1]) if self.body_id.ndim == 2 else 0
 
 
+FRAME_FIELDS = ("t_ns", "positions", "valid", "reason", "state", "correction", "body_id")  # Skeletons' per-frame arrays
+
+
 @dataclass(frozen=True, eq=False)
 class Skeletons:
     """One body per frame from one source (a sensor's subject, or the fused result).
@@ -135,6 +139,22 @@ class Skeletons:
     def with_(self, **changes: Any) -> Skeletons:
         """A copy with some fields replaced (``dataclasses.replace``)."""
         return replace(self, **changes)
+
+    def take(self, rows: Any) -> Skeletons:
+        """The frames ``rows`` (a slice: views, no copy; an index array; a bool mask (n_frames,))."""
+        cut: dict[str, Any] = {k: getattr(self, k)[rows] for k in FRAME_FIELDS}
+        return replace(self, **cut)
+
+    @staticmethod
+    def concat(parts: Sequence[Skeletons], like: Skeletons | None = None) -> Skeletons:
+        """The frames of ``parts`` (one source, in time order) as one series. Parts without
+        frames are skipped (an empty series may lack the joint axes); when none is left, ``like``
+        (default: the first part) with no frames."""
+        full = [p for p in parts if p.n_frames]
+        if not full:
+            return (like if like is not None else parts[0]).take(slice(0, 0))
+        joined: dict[str, Any] = {k: np.concatenate([getattr(p, k) for p in full]) for k in FRAME_FIELDS}
+        return replace(full[0], **joined)
 
     @staticmethod
     def from_positions(

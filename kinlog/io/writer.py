@@ -174,14 +174,14 @@ class McapOut:
 
     def write_skeletons(self, prefix: str, sk: Skeletons) -> None:
         self._typed_write(codec.stage_topic(prefix, sk.sensor), "skeletons", sk,
-                          _in_blocks(sk.n_frames, lambda r: codec.encode_skeletons(_rows(sk, r))))
+                          _in_blocks(sk.n_frames, lambda r: codec.encode_skeletons(sk.take(r))))
 
     def write_calibration(self, cal: Calibration, log_time: int) -> None:
         self.write(codec.calibration_topic(cal.sensor), [codec.encode_calibration(cal, log_time)])
 
     def write_fused(self, sk: Skeletons, method: str, n_sensors: Any) -> None:
         ns = np.asarray(n_sensors)
-        blocks = _in_blocks(sk.n_frames, lambda r: codec.encode_fused(_rows(sk, r), method, ns[r]))
+        blocks = _in_blocks(sk.n_frames, lambda r: codec.encode_fused(sk.take(r), method, ns[r]))
         self._typed_write(codec.FUSED_TOPIC, "fused", (sk, method, ns), blocks)
 
     def write_weights(self, w: FusionWeights) -> None:
@@ -207,8 +207,3 @@ def _in_blocks(n: int, encode: Callable[[slice], list[tuple[int, Any]]]) -> Iter
     for a in range(0, n, BLOCK_FRAMES):
         yield from encode(slice(a, min(n, a + BLOCK_FRAMES)))
 
-
-def _rows(sk: Skeletons, r: slice) -> Skeletons:
-    """The frames ``r`` of a series (views, no copy)."""
-    return replace(sk, t_ns=sk.t_ns[r], positions=sk.positions[r], valid=sk.valid[r], reason=sk.reason[r],
-                   state=sk.state[r], correction=sk.correction[r], body_id=sk.body_id[r])

@@ -181,9 +181,7 @@ class SquareSum:
 
 def core_of(sk: Skeletons, chunk: Chunk) -> Skeletons:
     """The core's frames of a series read over ``chunk.window``."""
-    sl = chunk.core_slice(sk.t_ns)
-    return sk.with_(t_ns=sk.t_ns[sl], positions=sk.positions[sl], valid=sk.valid[sl], reason=sk.reason[sl],
-                    state=sk.state[sl], correction=sk.correction[sl], body_id=sk.body_id[sl])
+    return sk.take(chunk.core_slice(sk.t_ns))
 
 
 def rmse_sums(truth: Truth, sk: Skeletons, clock_sensor: str, frame: str, acc: SquareSum,

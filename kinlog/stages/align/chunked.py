@@ -33,7 +33,6 @@ from kinlog.stages.align.chunked_estimate import (
     refit_after_leg_swaps,
     resample_onto,
     subsample,
-    take,
 )
 from kinlog.stages.align.params import AlignParams
 from kinlog.stages.align.result import AlignResult, Decisions, Tally, residuals, summarize
@@ -134,14 +133,14 @@ class ChunkedAlign:
                 break
             rs = {s: resample_onto(native[s], ref_t, self.clocks[s], gap, exact=(s == ref)) for s in sensors}
         core = ch.core_slice(ref_t)
-        aligned = {s: transformed(take(rs.pop(s), core), self.transforms[s], ref) for s in sensors}
+        aligned = {s: transformed(rs.pop(s).take(core), self.transforms[s], ref) for s in sensors}
         resid: dict[str, np.ndarray] = {}
         for s in sensors:
             _rms_j, resid[s], _ok = residuals(aligned[s], aligned[ref])
             own = ch.core(np.rint(self.clocks[s].to_reference(native[s].t_ns)).astype(np.int64))
             idx = np.searchsorted(self.t_ns[s], native[s].t_ns[own])
             self.leg_swaps[s][idx] = legs[s][own]
-            self.tallies[s].add(take(raw[s], ch.core_slice(raw[s].t_ns)), aligned[s], resid[s])
+            self.tallies[s].add(raw[s].take(ch.core_slice(raw[s].t_ns)), aligned[s], resid[s])
             self.tallies[s].add_joints(aligned[s], aligned[ref])
         return ChunkOut(ch, aligned, resid)
 

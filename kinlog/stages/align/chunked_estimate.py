@@ -68,22 +68,6 @@ class Source:
     n_frames: dict[str, int]
 
 
-def take(sk: Skeletons, rows: np.ndarray | slice) -> Skeletons:
-    """The frames ``rows`` (a slice, an index array or a bool mask) of a series."""
-    return sk.with_(t_ns=sk.t_ns[rows], positions=sk.positions[rows], valid=sk.valid[rows], reason=sk.reason[rows],
-                    state=sk.state[rows], correction=sk.correction[rows], body_id=sk.body_id[rows])
-
-
-def concat(parts: list[Skeletons], like: Skeletons) -> Skeletons:
-    """The frames of ``parts`` (one sensor, in time order) as one series (``like``: an empty
-    or any part, for the names and joint set when there are none)."""
-    parts = [p for p in parts if p.n_frames]  # a window without frames of a sensor has no joint set of its own
-    if not parts:
-        return take(like, slice(0, 0))
-    return parts[0].with_(**{k: np.concatenate([getattr(p, k) for p in parts])
-                             for k in ("t_ns", "positions", "valid", "reason", "state", "correction", "body_id")})
-
-
 def step_of(n: int, budget: int | None = None) -> int:
     """Keep every k-th of ``n`` frames so that at most ``budget`` (default ``FIT_FRAMES``)
     remain: k >= 1."""
@@ -107,17 +91,17 @@ def subsample(src: Source, chunks: list[Chunk]) -> Subsample:
     like: dict[str, Skeletons] = {}
     for ch in chunks:
         for s, sk in src.read((ch.start_ns, ch.stop_ns)).items():
-            sk = take(sk, ch.core_slice(sk.t_ns))
+            sk = sk.take(ch.core_slice(sk.t_ns))
             k = step_of(src.n_frames.get(s, sk.n_frames))
             done = sum(p.size for p in times.get(s, []))
             first = (-done) % k  # every k-th frame of the whole session
-            parts.setdefault(s, []).append(take(sk, slice(first, None, k)))
+            parts.setdefault(s, []).append(sk.take(slice(first, None, k)))
             times.setdefault(s, []).append(sk.t_ns.copy())
             if sk.n_frames or s not in like:
                 like[s] = like[s] if s in like and like[s].n_frames else sk
     if not parts:
         raise EmptyInputError("align: no sensors to align")
-    frames = {s: concat(p, like[s]) for s, p in parts.items()}
+    frames = {s: Skeletons.concat(p, like[s]) for s, p in parts.items()}
     t_ns = {s: np.concatenate(v) for s, v in times.items()}
     names = {sk.joint_set.name for sk in frames.values()}
     if len(names) > 1:
@@ -237,7 +221,7 @@ def fit_subsample(src: Source, chunks: list[Chunk], sensors: list[str], mirrored
         done += rt.size
         for s in sensors:
             parts[s].append(resample_onto(data[s], pick, clocks[s], max_gap_s, exact=(s == ref)))
-    return {s: concat(p, p[0]) for s, p in parts.items()}
+    return {s: Skeletons.concat(p) for s, p in parts.items()}
 
 
 def resample_onto(sk: Skeletons, ref_t: np.ndarray, clock: ClockFit, max_gap_s: float, *,
@@ -245,7 +229,7 @@ def resample_onto(sk: Skeletons, ref_t: np.ndarray, clock: ClockFit, max_gap_s: 
     """:func:`.resample.resample` of a chunk's frames; the reference (``exact``) takes its frames
     at ``ref_t`` as they are; a sensor with no frame in the chunk is missing there."""
     if exact:
-        return take(sk, np.searchsorted(sk.t_ns, ref_t))
+        return sk.take(np.searchsorted(sk.t_ns, ref_t))
     if sk.n_frames == 0:
         return missing_like(sk, ref_t)
     return resample(sk, ref_t, clock, max_gap_s)

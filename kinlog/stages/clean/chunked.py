@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.stages.clean import REASON_NAMES, CleanParams, CleanResult
-from kinlog.types import Reason
+from kinlog.types import Reason, Skeletons
 
 N_CODES = max(int(r) for r in Reason) + 1
 
@@ -43,8 +43,7 @@ def core_of(res: CleanResult, sl: slice) -> CleanResult:
     """The frames ``sl`` (a slice of the window's frames: the chunk's core) of one sensor's
     window result; the clusters keep the window's centres and thresholds, their labels cut."""
     sk = res.skeletons
-    cut = sk.with_(t_ns=sk.t_ns[sl], positions=sk.positions[sl], valid=sk.valid[sl], reason=sk.reason[sl],
-                   state=sk.state[sl], correction=sk.correction[sl], body_id=sk.body_id[sl])
+    cut = sk.take(sl)
     cl = res.clusters
     if cl is not None:
         cl = dataclasses.replace(cl, labels=cl.labels[sl])
@@ -197,9 +196,7 @@ def concat(parts: list[CleanResult], lo_ns: int, hi_ns: int) -> CleanResult:
     def cat(arrs: list[np.ndarray]) -> np.ndarray:
         return np.concatenate(arrs)[keep]
 
-    sk = sks[0].with_(t_ns=t[keep], positions=cat([s.positions for s in sks]), valid=cat([s.valid for s in sks]),
-                      reason=cat([s.reason for s in sks]), state=cat([s.state for s in sks]),
-                      correction=cat([s.correction for s in sks]), body_id=cat([s.body_id for s in sks]))
+    sk = Skeletons.concat(sks).take(keep)
     raw = None if any(p.raw_positions is None for p in parts) else cat([p.raw_positions for p in parts])  # type: ignore[misc]
     inp = None if any(p.input_positions is None for p in parts) else cat([p.input_positions for p in parts])  # type: ignore[misc]
     return dataclasses.replace(parts[0], skeletons=sk, clusters=None, raw_positions=raw, input_positions=inp)

@@ -21,7 +21,6 @@ import kinlog.stages.align.chunked_estimate as est_mod
 import kinlog.stages.clean as clean_mod
 from kinlog.stages.align import AlignParams, align_session
 from kinlog.stages.align.chunked import ChunkedAlign, Source
-from kinlog.stages.align.chunked_estimate import concat
 from kinlog.stages.clean.params import CleanParams
 from kinlog.types import Skeletons
 
@@ -60,7 +59,7 @@ def run_chunked(clean: dict[str, Skeletons], params: AlignParams, **kw: object):
     for co in ca.chunks():
         for s, sk in co.aligned.items():
             parts[s].append(sk)
-    return ca, ca.result(), {s: concat(p, p[0]) for s, p in parts.items()}
+    return ca, ca.result(), {s: Skeletons.concat(p) for s, p in parts.items()}
 
 
 def assert_same_series(c: Skeletons, w: Skeletons) -> None:
