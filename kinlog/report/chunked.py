@@ -34,14 +34,11 @@ from kinlog.metrics import truth as tm
 from kinlog.metrics.gait import gait
 from kinlog.report.decimate import Decimator
 from kinlog.report.series_acc import SeriesAcc
-from kinlog.stages.chunks import Chunk, plan_chunks
+from kinlog.stages.chunks import FAR_CLOCKS_S, Chunk, plan_chunks
 from kinlog.types import Skeletons, Truth
 
 LEAD_S = 12.0  # > the fusion's 10 s causal windows, > a stride
 TRAIL_S = 5.0  # > the longest stride (2.5 s) and the gait filters' edge effects
-
-
-FAR_CLOCKS_S = 10.0  # host clocks further than this from the reference timeline: one window (align's rule)
 
 
 def _recordings(sdir: Path, names: tuple[str, ...]) -> list[Recording]:

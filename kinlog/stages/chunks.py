@@ -18,6 +18,11 @@ import numpy as np
 
 from kinlog.errors import ParameterError
 
+# Clocks further apart than this (s) - sensors' first timestamps, or host clocks against the
+# reference timeline - mean a window of log time does not hold the same moments in every
+# file: such a session is processed whole (align, report).
+FAR_CLOCKS_S = 10.0
+
 
 @dataclass(frozen=True)
 class Chunk:

@@ -5,7 +5,8 @@ session whose clocks are close is cut into chunks covering every file's frames."
 from __future__ import annotations
 
 from kinlog.layout import FUSED
-from kinlog.report.chunked import FAR_CLOCKS_S, host_clocks_far, plan, session_span
+from kinlog.report.chunked import host_clocks_far, plan, session_span
+from kinlog.stages.chunks import FAR_CLOCKS_S
 from tests.report.conftest import write_session
 
 

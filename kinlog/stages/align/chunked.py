@@ -44,7 +44,7 @@ from kinlog.stages.align.session import (
     _relative_facing,
 )
 from kinlog.stages.align.transforms import fit_all, transformed
-from kinlog.stages.chunks import Chunk, plan_chunks
+from kinlog.stages.chunks import FAR_CLOCKS_S, Chunk, plan_chunks
 from kinlog.types import Calibration, Skeletons
 
 __all__ = ["ChunkOut", "ChunkedAlign", "Source"]
@@ -158,17 +158,14 @@ class ChunkedAlign:
                            native_t_ns=self.t_ns)
 
 
-MAX_START_SPREAD_S = 10.0  # sensors' first timestamps further apart: clocks far apart, align whole
-
-
 def is_chunked(starts_ns: dict[str, int], ends_ns: dict[str, int], chunk_s: float) -> bool:
     """Whether a session whose sensors' timestamps span [starts_ns[s], ends_ns[s]] (int ns,
     log time) is aligned in more than one chunk. Not when the sensors' first timestamps lie
-    more than ``MAX_START_SPREAD_S`` apart: their clocks are far apart (device clocks, PCs
+    more than ``FAR_CLOCKS_S`` apart: their clocks are far apart (device clocks, PCs
     without NTP), so a chunk of log time would not hold the same moments of every sensor;
     such a session is aligned whole (memory then grows with its length)."""
     if not starts_ns or chunk_s <= 0:
         return False
-    if (max(starts_ns.values()) - min(starts_ns.values())) / 1e9 > MAX_START_SPREAD_S:
+    if (max(starts_ns.values()) - min(starts_ns.values())) / 1e9 > FAR_CLOCKS_S:
         return False
     return len(plan_chunks(min(starts_ns.values()), max(ends_ns.values()), chunk_s)) > 1

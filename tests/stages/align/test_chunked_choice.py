@@ -6,8 +6,9 @@ import pytest
 
 from kinlog.errors import ParameterError
 from kinlog.stages.align import AlignParams
-from kinlog.stages.align.chunked import MAX_START_SPREAD_S, is_chunked
+from kinlog.stages.align.chunked import is_chunked
 from kinlog.stages.align.chunked_estimate import step_of
+from kinlog.stages.chunks import FAR_CLOCKS_S
 
 S = 1_000_000_000
 
@@ -22,7 +23,7 @@ def test_long_sessions_are_chunked_short_ones_and_zero_not() -> None:
 
 def test_clocks_far_apart_are_aligned_whole() -> None:
     # host clocks minutes apart: a chunk of log time would not hold the same moments of both
-    far = int((MAX_START_SPREAD_S + 1) * S)
+    far = int((FAR_CLOCKS_S + 1) * S)
     assert not is_chunked({"a": 0, "b": far}, {"a": 600 * S, "b": far + 600 * S}, 120.0)
 
 
