@@ -12,14 +12,13 @@ from typing import Any
 
 import numpy as np
 from mcap.well_known import MessageEncoding
-from mcap.writer import CompressionType
-from mcap.writer import Writer as RawMcapWriter
 from mcap_protobuf.schema import register_schema
 
 from kinlog.errors import OutputError
 from kinlog.io import codec
 from kinlog.io.atomic import atomic_path
 from kinlog.io.handoff import Handoff
+from kinlog.io.mcap_bulk import BulkWriter, time_cuts
 from kinlog.io.provenance import PROVENANCE, SUMMARY, Provenance, _jsonable
 from kinlog.types import Calibration, FusionWeights, RawBodies, Reference, SensorInfo, Skeletons, Truth
 
@@ -72,7 +71,7 @@ class McapOut:
         self._overwrite = overwrite
         self._summary: dict[str, str] = {}
         self._ctx = atomic_path(self.path, overwrite=overwrite, replaces=provenance.stage)
-        self._writer: RawMcapWriter | None = None
+        self._writer: BulkWriter | None = None
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._handoff = Handoff()
@@ -83,8 +82,7 @@ class McapOut:
         self._fh = open(tmp, "wb")
         import kinlog
 
-        self._writer = RawMcapWriter(self._fh, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD,
-                                     enable_data_crcs=True)
+        self._writer = BulkWriter(self._fh, chunk_size=CHUNK_BYTES)  # mcap's Writer's bytes (zstd, data CRCs)
         self._writer.start(profile="", library=f"kinlog/{kinlog.__version__}")
         return self
 
@@ -141,15 +139,19 @@ class McapOut:
                 msg_type = type(first)
         cid = self._channel(topic, msg_type)
         writer = self._writer
-        add = writer.add_message
         writer.flush()  # a chunk holds one channel: a damaged chunk names one channel and time range
         chunk_t0 = head[0]
-        for t, m in itertools.chain((head,), it):
-            if t - chunk_t0 >= CHUNK_NS:
+        pairs = itertools.chain((head,), it)
+        while block := list(itertools.islice(pairs, BLOCK_FRAMES)):
+            times = np.fromiter((p[0] for p in block), np.int64, len(block))
+            datas = [m if isinstance(m, bytes) else m.SerializeToString(deterministic=True) for _, m in block]
+            cuts, chunk_t0 = time_cuts(times, chunk_t0, CHUNK_NS)  # a chunk holds at most 1 s
+            a = 0
+            for b in cuts:
+                writer.add_messages(cid, times[a:b], datas[a:b])
                 writer.flush()
-                chunk_t0 = t
-            data = m if isinstance(m, bytes) else m.SerializeToString(deterministic=True)
-            add(channel_id=cid, log_time=t, data=data, publish_time=t)
+                a = b
+            writer.add_messages(cid, times[a:], datas[a:])
 
     def add_summary(self, key: str, value: Any) -> None:
         """A stage summary entry, stored JSON-encoded in the ``kinlog.summary`` metadata record."""
