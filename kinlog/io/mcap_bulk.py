@@ -71,6 +71,8 @@ class BulkWriter:
         self._pos = 0
         self._crc = 0  # data section CRC, over every byte before the DataEnd record
         self._chunk = _Chunk()
+        # zstandard.compress(data), as mcap calls it, makes this compressor for each chunk: same bytes
+        self._zstd = zstandard.ZstdCompressor(level=3)
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
         self._chunk_indexes: list[bytes] = []
@@ -177,7 +179,7 @@ class BulkWriter:
         if c.n == 0:
             return  # mcap keeps schema and channel records for the next chunk
         data = b"".join(c.pieces)
-        comp = zstandard.compress(data)
+        comp = self._zstd.compress(data)
         head = struct.pack("<BQQQQI", Opcode.CHUNK, 8 + 8 + 8 + 4 + 8 + 8 + len(comp), c.t_min, c.t_max,
                            len(data), zlib.crc32(data)) + _str("zstd") + struct.pack("<Q", len(comp))
         start = self._pos
