@@ -67,12 +67,7 @@ def _bulk(msgs: list, span: int) -> bytes:
         cid = w.register_channel(f"/clean/kinect{k + 1}/body", "protobuf", sid)
         w.flush()
         cuts, _ = time_cuts(times, int(times[0]), span)
-        a = 0
-        for b in cuts:
-            w.add_messages(cid, times[a:b], datas[a:b])
-            w.flush()
-            a = b
-        w.add_messages(cid, times[a:], datas[a:])  # the chunk stays open (McapOut's next write flushes)
+        w.add_messages(cid, times, datas, flush_before=cuts)  # the last chunk stays open, as in McapOut
     w.finish()
     return buf.getvalue()
 

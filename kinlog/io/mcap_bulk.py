@@ -55,11 +55,30 @@ class _Chunk:
         self.n = 0
         self.t_min = 0
         self.t_max = 0
-        self.index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}  # channel -> (times, offsets)
+        self.index: dict[int, list[np.ndarray]] = {}  # channel -> message index rows (k, 2): time, offset
 
     def add(self, rec: bytes) -> None:
         self.pieces.append(rec)
         self.count += len(rec)
+
+
+class _Block:
+    """The messages of one ``add_messages`` call: log times (n,) uint64, record lengths (n,), the
+    ends of the records (cumulative bytes), their 31-byte headers, the data, message index rows
+    (n, 2) uint64 (log time, offset in the chunk: filled when placed)."""
+
+    def __init__(self, t: np.ndarray, lens: np.ndarray, heads: list[bytes], datas: Sequence[bytes]) -> None:
+        self.t, self.lens, self.heads, self.datas = t, lens, heads, datas
+        self.ends = np.cumsum(lens)
+        self.rows = np.empty((t.shape[0], 2), "<u8")
+        self.rows[:, 0] = t
+        self.sorted = bool(np.all(t[1:] >= t[:-1]))
+
+    def lo(self, a: int, b: int) -> int:
+        return int(self.t[a]) if self.sorted else int(self.t[a:b].min())
+
+    def hi(self, a: int, b: int) -> int:
+        return int(self.t[b - 1]) if self.sorted else int(self.t[a:b].max())
 
 
 class BulkWriter:
@@ -126,15 +145,17 @@ class BulkWriter:
         if self._chunk.count > self._chunk_size:
             self.flush()
 
-    def add_messages(self, channel_id: int, log_times: Sequence[int] | np.ndarray, datas: Sequence[bytes]) -> None:
+    def add_messages(self, channel_id: int, log_times: Sequence[int] | np.ndarray, datas: Sequence[bytes],
+                     flush_before: Sequence[int] = ()) -> None:
         """Messages on one channel: ``log_times`` (n,) integer nanoseconds (also the publish times),
-        ``datas`` n serialized messages; the bytes of n ``add_message`` calls."""
+        ``datas`` n serialized messages; the bytes of n ``add_message`` calls, with a ``flush()``
+        before message i for each i in ``flush_before`` (ascending indexes, e.g. ``time_cuts``)."""
         n = len(datas)
+        t = np.asarray(log_times)
+        if t.shape != (n,) or (n and t.dtype.kind == "i" and int(t.min()) < 0):
+            raise OutputError(f"log times of channel {channel_id}: {n} non-negative integers expected, got {t.shape}")
         if n == 0:
             return
-        t = np.asarray(log_times)
-        if t.shape != (n,) or (t.dtype.kind == "i" and int(t.min()) < 0):
-            raise OutputError(f"log times of channel {channel_id}: {n} non-negative integers expected, got {t.shape}")
         t = t.astype(np.uint64, copy=False)
         lens = np.fromiter(map(len, datas), np.int64, n) + _HEAD
         head = np.empty(n, _MSG_HEAD)
@@ -145,27 +166,36 @@ class BulkWriter:
         head["log_time"] = t
         head["publish_time"] = t
         hb = head.tobytes()
-        self._count_messages(channel_id, n, int(t.min()), int(t.max()))
-        ends = np.cumsum(lens)  # the end of message i, in bytes from the first message's start
+        block = _Block(t, lens, [hb[i:i + _HEAD] for i in range(0, n * _HEAD, _HEAD)], datas)
+        self._count_messages(channel_id, n, block.lo(0, n), block.hi(0, n))
         a = 0
-        while a < n:
-            c = self._chunk
-            base = c.count - (int(ends[a - 1]) if a else 0)
-            # the chunk closes after the first message that takes it past chunk_size (an open chunk never is)
-            b = min(n, int(np.searchsorted(ends, self._chunk_size - base, side="right")) + 1)
-            seg: list[bytes] = [b""] * (2 * (b - a))
-            seg[0::2] = [hb[i * _HEAD:(i + 1) * _HEAD] for i in range(a, b)]
-            seg[1::2] = datas[a:b]
-            c.pieces.extend(seg)
-            tb = t[a:b]
-            c.index.setdefault(channel_id, []).append((tb, (base + ends[a:b] - lens[a:b]).astype(np.uint64)))
-            lo, hi = int(tb.min()), int(tb.max())
-            c.t_min = lo if c.n == 0 else min(c.t_min, lo)
-            c.t_max = max(c.t_max, hi)
-            c.n += b - a
-            c.count = base + int(ends[b - 1])
-            self._maybe_close()
-            a = b
+        for stop in (*flush_before, n):
+            while a < stop:
+                a = self._fill(channel_id, block, a, stop)
+            if stop < n:
+                self.flush()
+
+    def _fill(self, channel_id: int, block: _Block, a: int, stop: int) -> int:
+        """Put messages a, a+1, ... (before ``stop``) of ``block`` into the open chunk, up to the one
+        that takes it past ``chunk_size`` (then the chunk closes); returns the next message's index."""
+        c = self._chunk
+        base = c.count - (int(block.ends[a - 1]) if a else 0)  # chunk offset of the block's first byte
+        # the chunk closes after the first message that takes it past chunk_size (an open chunk never is)
+        b = min(stop, int(np.searchsorted(block.ends, self._chunk_size - base, side="right")) + 1)
+        seg: list[bytes] = [b""] * (2 * (b - a))
+        seg[0::2] = block.heads[a:b]
+        seg[1::2] = block.datas[a:b]
+        c.pieces.extend(seg)
+        rows = block.rows[a:b]
+        rows[:, 1] = base + block.ends[a:b] - block.lens[a:b]
+        c.index.setdefault(channel_id, []).append(rows)
+        lo, hi = block.lo(a, b), block.hi(a, b)
+        c.t_min = lo if c.n == 0 else min(c.t_min, lo)
+        c.t_max = max(c.t_max, hi)
+        c.n += b - a
+        c.count = base + int(block.ends[b - 1])
+        self._maybe_close()
+        return b
 
     def _count_messages(self, channel_id: int, n: int, lo: int, hi: int) -> None:
         self._t_min = lo if self._n_messages == 0 else min(self._t_min, lo)
@@ -189,9 +219,7 @@ class BulkWriter:
         indexes: list[bytes] = []
         pos = self._pos
         for ch, parts in c.index.items():
-            rows = np.empty((sum(len(p[0]) for p in parts), 2), "<u8")
-            rows[:, 0] = np.concatenate([p[0] for p in parts])
-            rows[:, 1] = np.concatenate([p[1] for p in parts])
+            rows = parts[0] if len(parts) == 1 else np.concatenate(parts)
             rec = record(Opcode.MESSAGE_INDEX, struct.pack("<HI", ch, rows.nbytes), rows.tobytes())
             offsets.append(struct.pack("<HQ", ch, pos))
             indexes.append(rec)

@@ -146,12 +146,7 @@ class McapOut:
             times = np.fromiter((p[0] for p in block), np.int64, len(block))
             datas = [m if isinstance(m, bytes) else m.SerializeToString(deterministic=True) for _, m in block]
             cuts, chunk_t0 = time_cuts(times, chunk_t0, CHUNK_NS)  # a chunk holds at most 1 s
-            a = 0
-            for b in cuts:
-                writer.add_messages(cid, times[a:b], datas[a:b])
-                writer.flush()
-                a = b
-            writer.add_messages(cid, times[a:], datas[a:])
+            writer.add_messages(cid, times, datas, flush_before=cuts)
 
     def add_summary(self, key: str, value: Any) -> None:
         """A stage summary entry, stored JSON-encoded in the ``kinlog.summary`` metadata record."""

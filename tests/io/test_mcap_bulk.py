@@ -28,8 +28,10 @@ class _McapRef(McapWriter):
     def __init__(self, stream, chunk_size=1 << 20):
         super().__init__(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_data_crcs=True)
 
-    def add_messages(self, channel_id, log_times, datas):
-        for t, d in zip(log_times, datas, strict=True):
+    def add_messages(self, channel_id, log_times, datas, flush_before=()):
+        for i, (t, d) in enumerate(zip(log_times, datas, strict=True)):
+            if i in flush_before:
+                self.flush()
             self.add_message(channel_id=channel_id, log_time=int(t), data=d, publish_time=int(t))
 
 
@@ -52,6 +54,8 @@ def _script(w, rng):
     for a, b in ((0, 1), (1, 180), (180, 180), (180, 500)):  # blocks of any size, one empty
         w.add_messages(c2, times[a:b], datas[a:b])
     w.flush()
+    w.add_messages(c1, T0 + np.arange(100) * 10, [rng.bytes(int(k)) for k in rng.integers(0, 90, 100)],
+                   flush_before=[0, 5, 5, 60, 99])
     w.add_messages(c1, [T0 - 5], [b""])
     w.add_metadata("kinlog.provenance", {"stage": "test"})
     w.finish()
@@ -73,10 +77,10 @@ def test_bulk_file_reads_back_with_crcs():
     _script(BulkWriter(buf, 2000), np.random.default_rng(6))
     reader = make_reader(io.BytesIO(buf.getvalue()), validate_crcs=True)
     msgs = list(reader.iter_messages(log_time_order=False))
-    assert len(msgs) == 541
+    assert len(msgs) == 641
     assert sorted(ch.topic for ch in reader.get_summary().channels.values()) == ["/a", "/b", "/empty"]
     stats = reader.get_summary().statistics
-    assert (stats.message_count, stats.message_start_time) == (541, T0 - 5)
+    assert (stats.message_count, stats.message_start_time) == (641, T0 - 5)
     assert stats.message_end_time == T0 + 39 * 33_333_333  # /a's last; /b ends at T0 + 0.499 s
     assert [m.name for m in reader.iter_metadata()] == ["early", "kinlog.provenance"]
 
