@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 from collections.abc import Iterable
@@ -231,6 +232,7 @@ def _stored_field_types(schema: Schema | None) -> dict[int, int] | None:
     return None
 
 
+@functools.lru_cache(maxsize=64)
 def _our_field_types(full_name: str) -> dict[int, int]:
     from google.protobuf import descriptor_pb2
 
@@ -453,6 +455,10 @@ def check_plausible(path: Path, topic: str, t_ns: np.ndarray, positions: np.ndar
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.size == 0:
+        return
+    # the common case at half the cost: every non-NaN value in range (fmax/fmin skip NaN), no NaN where valid
+    if max(np.fmax.reduce(pos, axis=None), -np.fmin.reduce(pos, axis=None)) <= MAX_ABS_POSITION_M and not (
+            np.asarray(valid, dtype=bool) & np.isnan(pos).any(axis=-1)).any():
         return
     with np.errstate(invalid="ignore"):
         far = np.abs(pos) > MAX_ABS_POSITION_M
