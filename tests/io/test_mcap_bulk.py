@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import io
 import itertools
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +17,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from kinlog.errors import OutputError
-from kinlog.io import McapOut, Provenance, codec
+from kinlog.io import McapOut, Provenance, codec, integrity
 from kinlog.io import writer as writer_mod
 from kinlog.io.mcap_bulk import BulkWriter, time_cuts
 from kinlog.types import FusionWeights, Skeletons
@@ -169,3 +172,50 @@ def test_mcapout_writes_the_old_paths_bytes(tmp_path, monkeypatch, chunk_bytes):
         assert n_chunks > 100
     times = [m.log_time for _, ch, m in reader.iter_messages(topics=["/aligned/kinect2/body"], log_time_order=False)]
     assert times == (T0 + np.arange(0, 700, 2) * 33_333_333).tolist()
+
+
+def _rerun() -> Path | None:
+    exe = Path(sys.executable).parent / "rerun"
+    return exe if exe.exists() else None
+
+
+@pytest.mark.skipif(_rerun() is None, reason="no rerun CLI next to the interpreter")
+def test_rerun_mcap_check_accepts_the_file_and_catches_a_flipped_byte(tmp_path):
+    _session_file(tmp_path / "s.mcap", 200)
+    res = subprocess.run([str(_rerun()), "mcap", "check", str(tmp_path / "s.mcap")], capture_output=True,
+                         text=True, timeout=120, env={**os.environ, "RERUN_ANALYTICS": "false"})
+    assert res.returncode == 0, res.stderr
+    rows = [ln for ln in res.stdout.splitlines() if ln.split()[:1] in (["ok"], ["warn"], ["error"])]
+    assert len(rows) == 3 and all(r.startswith("ok") for r in rows)
+    data = bytearray((tmp_path / "s.mcap").read_bytes())
+    data[len(data) // 3] ^= 0xFF  # inside a chunk's compressed data
+    (tmp_path / "bad.mcap").write_bytes(bytes(data))
+    res = subprocess.run([str(_rerun()), "mcap", "check", str(tmp_path / "bad.mcap")], capture_output=True,
+                         text=True, timeout=120, env={**os.environ, "RERUN_ANALYTICS": "false"})
+    assert res.returncode != 0
+
+
+def test_recover_of_a_cut_bulk_file_keeps_every_whole_chunk(tmp_path):
+    from kinlog.adapters.recover import recover
+
+    _session_file(tmp_path / "s.mcap", 300)
+    data = (tmp_path / "s.mcap").read_bytes()
+    reader = make_reader(io.BytesIO(data))
+    full = {}
+    for _, ch, m in reader.iter_messages(log_time_order=False):
+        full.setdefault(ch.topic, []).append(m.log_time)
+    chunks = sorted(reader.get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    cut = chunks[len(chunks) // 2].chunk_start_offset + 40  # inside a chunk: it and what follows are lost
+    (tmp_path / "cut.mcap").write_bytes(data[:cut])
+    s = recover(tmp_path / "cut.mcap", tmp_path / "fixed.mcap")
+    assert not s["complete"]
+    kept = chunks[:len(chunks) // 2]
+    got = {}
+    fixed = make_reader(open(tmp_path / "fixed.mcap", "rb"), validate_crcs=True)
+    for _, ch, m in fixed.iter_messages(log_time_order=False):
+        got.setdefault(ch.topic, []).append(m.log_time)
+    assert sum(len(v) for v in got.values()) == s["messages"] > 0
+    for topic, times in got.items():  # each topic keeps its first messages, in order
+        assert times == full[topic][:len(times)]
+    with open(tmp_path / "s.mcap", "rb") as fh:  # every message of the chunks before the cut, none after
+        assert s["messages"] == sum(len(integrity._read_chunk(fh, ci)) for ci in kept)
