@@ -25,6 +25,7 @@ from mcap.records import Chunk, ChunkIndex, Message
 
 from kinlog.errors import InputError
 from kinlog.io.peek import file_key, recover_hint, verify_file
+from kinlog.io.summary import parse as parse_summary
 
 __all__ = ["READ_ERRORS", "file_key", "iter_chunk_messages", "read_summary", "recover_hint", "verify_file"]
 
@@ -55,16 +56,17 @@ _SUMMARIES_KEPT = 16
 def read_summary(path: Path) -> tuple[Any, dict[str, dict[str, str]]]:
     """(mcap Summary or None, metadata name -> record) of an MCAP file, parsed once per
     unchanged file in this process (``file_key``). Raises what mcap's reader raises."""
-    from mcap.reader import make_reader
-
     key = file_key(path)
     hit = _summaries.pop(key, None)
     if hit is None:
         with open(path, "rb") as fh:
-            reader = make_reader(fh)
-            summary = reader.get_summary()
-            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        hit = (summary, meta)
+            hit = parse_summary(fh)  # struct-parsed; None: a file it does not read, mcap's reader answers
+            if hit is None:
+                from mcap.reader import make_reader
+
+                reader = make_reader(fh)
+                summary = reader.get_summary()
+                hit = (summary, {m.name: dict(m.metadata) for m in reader.iter_metadata()})
     _summaries[key] = hit
     while len(_summaries) > _SUMMARIES_KEPT:
         _summaries.pop(next(iter(_summaries)))
