@@ -75,12 +75,7 @@ class Recording:
         counts = stats.channel_message_counts if stats else {}
         self.channels: dict[str, ChannelInfo] = {}
         self._chan_by_id: dict[int, Channel] = dict(summary.channels)
-        starts: dict[int, int] = {}
-        ends: dict[int, int] = {}
-        for ci in summary.chunk_indexes:
-            for cid in ci.message_index_offsets:
-                starts[cid] = min(starts.get(cid, ci.message_start_time), ci.message_start_time)
-                ends[cid] = max(ends.get(cid, ci.message_end_time), ci.message_end_time)
+        starts, ends = _channel_spans((self.key, id(summary)), summary)
         for cid, ch in summary.channels.items():
             sc: Schema | None = summary.schemas.get(ch.schema_id)
             self.channels[ch.topic] = ChannelInfo(
@@ -187,6 +182,27 @@ class Recording:
             cls = _PB_TYPES[self.channels[t].schema]
             out[t] = [_parse(cls, d, self.path, t) for d in datas]
         return out
+
+
+_spans: dict[Any, tuple[dict[int, int], dict[int, int]]] = {}  # file key -> channel spans (first opens)
+
+
+def _channel_spans(key: Any, summary: Any) -> tuple[dict[int, int], dict[int, int]]:
+    """channel id -> first and -> last indexed log time (ns) over the chunk indexes, computed once
+    per unchanged file in this process (a 1-hour file has ~30,000 chunks; a run opens it often)."""
+    hit = _spans.pop(key, None)
+    if hit is None:
+        starts: dict[int, int] = {}
+        ends: dict[int, int] = {}
+        for ci in summary.chunk_indexes:
+            for cid in ci.message_index_offsets:
+                starts[cid] = min(starts.get(cid, ci.message_start_time), ci.message_start_time)
+                ends[cid] = max(ends.get(cid, ci.message_end_time), ci.message_end_time)
+        hit = (starts, ends)
+    _spans[key] = hit
+    while len(_spans) > 16:
+        _spans.pop(next(iter(_spans)))
+    return hit
 
 
 def _parse(cls: Any, data: bytes, path: Path, topic: str) -> Any:
