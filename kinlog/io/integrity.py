@@ -19,7 +19,6 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.records import Chunk, ChunkIndex, Message
 
@@ -113,9 +112,25 @@ CHUNK_READS: Counter[tuple[str, int]] = Counter()
 def _read_chunk(fh: Any, ci: ChunkIndex, wanted: set[int] | None = None) -> list[Message]:
     """The Message records of the chunk ``ci`` points at (of the channels in ``wanted``; all when
     None), its CRC checked."""
-    fh.seek(ci.chunk_start_offset + 1 + 8)
-    chunk = Chunk.read(ReadDataStream(fh))
+    from mcap.exceptions import EndOfFile
+
+    fh.seek(ci.chunk_start_offset + 1 + 8)  # the record in one read (mcap's Chunk.read makes eight)
+    rec = fh.read(max(0, ci.chunk_length - 9))
+    if len(rec) < _CHUNK_HEAD.size:
+        raise EndOfFile()
+    start, end, size, crc, n = _CHUNK_HEAD.unpack_from(rec)
+    pos = _CHUNK_HEAD.size + n
+    if len(rec) < pos + 8:
+        raise EndOfFile()
+    (data_len,) = struct.unpack_from("<Q", rec, pos)
+    if len(rec) < pos + 8 + data_len:
+        raise EndOfFile()
+    chunk = Chunk(compression=rec[_CHUNK_HEAD.size:pos].decode(), data=rec[pos + 8:pos + 8 + data_len],
+                  message_start_time=start, message_end_time=end, uncompressed_crc=crc, uncompressed_size=size)
     return chunk_messages(chunk, wanted)
+
+
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size and CRC, compression name length
 
 
 _RECORD = struct.Struct("<BQ")  # opcode, record length
