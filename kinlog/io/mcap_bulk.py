@@ -225,10 +225,10 @@ class BulkWriter:
             indexes.append(rec)
             pos += len(rec)
         self._write(b"".join(indexes))
+        length = len(head) + len(comp)
         self._chunk_indexes.append(record(
-            Opcode.CHUNK_INDEX, struct.pack("<QQQQI", c.t_min, c.t_max, start, len(head) + len(comp), 10 * len(offsets)),
-            *offsets, struct.pack("<Q", pos - start - len(head) - len(comp)), _str("zstd"),
-            struct.pack("<QQ", len(comp), len(data))))
+            Opcode.CHUNK_INDEX, struct.pack("<QQQQI", c.t_min, c.t_max, start, length, 10 * len(offsets)),
+            *offsets, struct.pack("<Q", pos - start - length), _str("zstd"), struct.pack("<QQ", len(comp), len(data))))
         self._chunk = _Chunk()
 
     def finish(self) -> None:

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 from mcap.well_known import MessageEncoding
-from mcap_protobuf.schema import register_schema
+from mcap_protobuf.schema import build_file_descriptor_set
 
 from kinlog.errors import OutputError
 from kinlog.io import codec
@@ -111,7 +111,8 @@ class McapOut:
         if topic not in self._channels:
             assert self._writer is not None
             if name not in self._schemas:
-                self._schemas[name] = register_schema(self._writer, msg_type)
+                self._schemas[name] = self._writer.register_schema(  # as mcap_protobuf's register_schema
+                    name=name, encoding="protobuf", data=build_file_descriptor_set(msg_type).SerializeToString())
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=self._schemas[name])
         return self._channels[topic]

@@ -211,9 +211,9 @@ def test_recover_of_a_cut_bulk_file_keeps_every_whole_chunk(tmp_path):
     assert not s["complete"]
     kept = chunks[:len(chunks) // 2]
     got = {}
-    fixed = make_reader(open(tmp_path / "fixed.mcap", "rb"), validate_crcs=True)
-    for _, ch, m in fixed.iter_messages(log_time_order=False):
-        got.setdefault(ch.topic, []).append(m.log_time)
+    with open(tmp_path / "fixed.mcap", "rb") as fh:
+        for _, ch, m in make_reader(fh, validate_crcs=True).iter_messages(log_time_order=False):
+            got.setdefault(ch.topic, []).append(m.log_time)
     assert sum(len(v) for v in got.values()) == s["messages"] > 0
     for topic, times in got.items():  # each topic keeps its first messages, in order
         assert times == full[topic][:len(times)]
