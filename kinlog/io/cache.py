@@ -130,10 +130,14 @@ def nbytes(value: Any) -> int:
 
 
 def _arrays(value: Any) -> list[Any]:
+    from kinlog.joints import JointSet  # here: the cache module is imported by a no-op run, numpy is not
+
     out: list[Any] = []
     stack = [value]
     while stack:
         v = stack.pop()
+        if isinstance(v, (str, int, float, JointSet)) or v is None:  # no array inside (a joint set: 100 names)
+            continue
         if hasattr(v, "setflags") and hasattr(v, "nbytes"):
             out.append(v)
         elif dataclasses.is_dataclass(v) and not isinstance(v, type):

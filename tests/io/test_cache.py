@@ -251,3 +251,16 @@ def test_a_topic_larger_than_an_entry_is_not_copied_while_writing(tmp_path, rng,
     h = Handoff()
     h.add("/clean/kinect1/body", "skeletons", sk)
     assert h.pieces == {} and h.size == 0  # refused at once, nothing held
+
+
+def test_nbytes_and_freeze_reach_every_array_of_a_series():
+    from kinlog.io.cache import freeze, nbytes
+    from kinlog.types import Skeletons
+
+    t = np.arange(10, dtype=np.int64)
+    sk = Skeletons.from_positions("kinect1", t, np.zeros((10, 25, 3)), frame="kinect1")
+    arrays = [getattr(sk, f.name) for f in dataclasses.fields(sk) if isinstance(getattr(sk, f.name), np.ndarray)]
+    assert len(arrays) == 7  # t_ns, positions, valid, reason, state, correction, body_id
+    assert nbytes({"a": [sk, (sk, "x")], "n": 3}) == 2 * sum(a.nbytes for a in arrays)
+    freeze(sk)
+    assert not any(a.flags.writeable for a in arrays)
