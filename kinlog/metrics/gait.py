@@ -46,10 +46,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.signal import butter, filtfilt, find_peaks, sosfiltfilt
+from scipy.signal import butter, filtfilt, find_peaks
 
 from kinlog.joints import JointSet, role
+from kinlog.metrics.runfilter import butter2, evaluate, filtfilt_odd, not_a_knot
 
 STRIDE_MIN_S = 0.5
 STRIDE_MAX_S = 2.5
@@ -163,9 +163,10 @@ def lowpass_runs(t_ns: np.ndarray, x: np.ndarray, cutoff_hz: float = KNEE_CUTOFF
         step = min(float(np.median(np.diff(tr))), 1.0 / FILTER_RATE_HZ)
         m = int(np.ceil(tr[-1] / step)) + 1
         grid = np.linspace(0.0, tr[-1], m)
-        sos = butter(2, cutoff_hz * 2.0 * (grid[1] - grid[0]), output="sos")
-        y = sosfiltfilt(sos, CubicSpline(tr, x[run])(grid))
-        out[run] = CubicSpline(grid, y)(tr)
+        # runfilter: scipy's butter / CubicSpline / sosfiltfilt, bit for bit, without their per-call cost
+        sos, zi = butter2(cutoff_hz * 2.0 * (grid[1] - grid[0]))
+        y = filtfilt_odd(sos, zi, evaluate(tr, not_a_knot(tr, x[run]), grid))
+        out[run] = evaluate(grid, not_a_knot(grid, y), tr)
     return Lowpassed(out, dropped, True)
 
 

@@ -1,0 +1,139 @@
+"""Lean equivalents of the scipy calls ``gait.lowpass_runs`` makes once per run of a series.
+
+A series with gaps has tens of runs, most of them under a second, so scipy's per-call checks
+(``butter``'s pole-zero pairing, ``CubicSpline``'s input preparation, ``sosfiltfilt``'s
+padding and initial conditions) cost far more than the arithmetic. These functions do the
+same floating-point operations in the same order and call the same compiled routines
+(LAPACK ``dgtsv``, scipy's ``sosfilt``), so their results are bit-identical to
+``scipy.signal.butter(2, wn, output="sos")``, ``scipy.interpolate.CubicSpline(x, y)(xnew)``
+(not-a-knot ends) and ``scipy.signal.sosfiltfilt(sos, x)``; tests/metrics/test_runfilter.py
+compares them bit for bit with scipy.
+
+Pure numpy + scipy: no I/O.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import lapack
+from scipy.signal import sosfilt
+
+# scipy.signal.buttap(2)'s poles: -exp(i pi m / (2 N)), m = -1, 1
+_POLES2 = -np.exp(1j * np.pi * np.arange(-1, 2, 2, dtype=np.float64) / (2 * 2))
+# sosfiltfilt's default odd padding of one section with non-zero b2 and a2: 3 * (2 + 1)
+_PADLEN = 9
+
+
+@lru_cache(maxsize=4096)
+def butter2(wn: float) -> tuple[np.ndarray, np.ndarray]:
+    """(sos float64 (1, 6), zi float64 (1, 2)) of a 2nd-order digital Butterworth low-pass at
+    ``wn`` (fraction of Nyquist, 0 < wn < 1): ``butter(2, wn, output="sos")`` and its
+    ``sosfilt_zi``. Cached per ``wn``: callers must not modify them (scipy's sosfilt needs
+    writeable arrays, so they are not marked read-only)."""
+    if not 0.0 < wn < 1.0:
+        raise ValueError(f"a digital cut-off must be 0 < wn < 1, got {wn!r}")
+    # iirfilter: pre-warp (fs = 2), lp2lp_zpk, bilinear_zpk (fs2 = 4)
+    wo = float(2 * 2.0 * np.tan(np.pi * np.asarray(wn, dtype=np.float64) / 2.0))
+    p = wo * _POLES2
+    k = 1.0 * wo**2
+    p_z = (4.0 + p) / (4.0 - p)
+    k_z = k * np.real(np.prod(4.0 - np.zeros(0)) / np.prod(4.0 - p))
+    # zpk2sos: _cplxreal's averaged pair, one section b = [1, 2, 1], a = poly(p1, conj(p1))
+    order = np.lexsort((abs(p_z.imag), p_z.real))
+    p_z = p_z[order]
+    p1 = ((p_z[p_z.imag > 0] + p_z[p_z.imag < 0].conj()) / 2)[0]
+    a = np.ones((1,), dtype=np.complex128)
+    for zero in (p1, p1.conj()):
+        a = np.convolve(a, np.stack((np.ones_like(p1), -zero)), mode="full")
+    sos = np.zeros((1, 6))
+    sos[0, :3] = np.multiply(np.ones(1), np.convolve(np.convolve(np.ones(1), [1.0, 1.0]), [1.0, 1.0]))
+    sos[0, 3:] = np.real(a)
+    sos[0][:3] *= np.asarray(k_z).real
+    return sos, _sosfilt_zi1(sos)
+
+
+def _sosfilt_zi1(sos: np.ndarray) -> np.ndarray:
+    """``scipy.signal.sosfilt_zi`` of one section (lfilter_zi: (I - companion(a)^T) zi = B)."""
+    b, a = sos[0, :3], sos[0, 3:]
+    if a[0] != 1.0:
+        b, a = b / a[0], a / a[0]
+    comp = np.zeros((2, 2))
+    comp[0] = -a[1:] / (1.0 * a[0:1])
+    comp[1, 0] = 1
+    zi = np.empty((1, 2))
+    zi[0] = 1.0 * np.linalg.solve(np.eye(2) - comp.T, b[1:] - a[1:] * b[0])
+    return zi
+
+
+def filtfilt_odd(sos: np.ndarray, zi: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``scipy.signal.sosfiltfilt(sos, x)`` of a one-section ``sos`` (1, 6) whose steady-state
+    initial conditions are ``zi`` (1, 2) (``butter2``): zero-phase, odd padding of 9 samples.
+
+    x float64 (n,), n > 9; returns float64 (n,).
+
+    Raises:
+        ValueError: x not longer than the padding.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape[-1] <= _PADLEN:
+        raise ValueError(f"The length of the input vector x must be greater than padlen, which is {_PADLEN}.")
+    ext = np.concatenate((2 * x[0:1] - x[_PADLEN:0:-1], x, 2 * x[-1:] - x[-2:-(_PADLEN + 2):-1]))
+    y, _ = sosfilt(sos, ext, zi=zi * ext[0:1])
+    y, _ = sosfilt(sos, y[::-1], zi=zi * y[-1:])
+    return y[::-1][_PADLEN:-_PADLEN]
+
+
+def not_a_knot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Coefficients float64 (4, n - 1) of ``scipy.interpolate.CubicSpline(x, y)`` (not-a-knot
+    ends; ``.c``, highest power first, local to each interval's left knot).
+
+    x float64 (n,) strictly ascending, n >= 4; y float64 (n,).
+
+    Raises:
+        ValueError: fewer than 4 knots; np.linalg.LinAlgError: a singular system.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    n = x.shape[0]
+    if n < 4:
+        raise ValueError(f"a not-a-knot spline here needs >= 4 knots, got {n}")
+    dx = np.diff(x)
+    slope = np.diff(y, axis=0) / dx
+    diag = np.empty(n)
+    diag[1:-1] = 2 * (dx[:-1] + dx[1:])
+    diag[0], diag[-1] = dx[1], dx[-2]
+    upper = np.empty(n - 1)  # A[0, 1:]
+    upper[1:] = dx[:-1]
+    upper[0] = x[2] - x[0]
+    lower = np.empty(n - 1)  # A[2, :-1]
+    lower[:-1] = dx[1:]
+    lower[-1] = x[-1] - x[-3]
+    b = np.empty(n)
+    b[1:-1] = 3 * (dx[1:] * slope[:-1] + dx[:-1] * slope[1:])
+    d = x[2] - x[0]
+    b[0] = ((dx[0] + 2 * d) * dx[1] * slope[0] + dx[0] ** 2 * slope[1]) / d
+    d = x[-1] - x[-3]
+    b[-1] = (dx[-1] ** 2 * slope[-2] + (2 * d + dx[-1]) * dx[-2] * slope[-1]) / d
+    *_, s, info = lapack.dgtsv(lower, diag, upper, b.reshape(n, 1), 1, 1, 1, 1)
+    if info != 0:
+        raise np.linalg.LinAlgError("singular matrix" if info > 0 else f"dgtsv: illegal argument {-info}")
+    s = s.reshape(n)
+    # CubicHermiteSpline's coefficients from the knot derivatives s
+    t = (s[:-1] + s[1:] - 2 * slope) / dx
+    return np.stack((t / dx, (slope - s[:-1]) / dx - t, s[:-1], y[:-1]))
+
+
+def evaluate(x: np.ndarray, c: np.ndarray, xnew: np.ndarray) -> np.ndarray:
+    """Value of the piecewise cubic (breaks ``x`` float64 (n,), coefficients ``c`` (4, n - 1)
+    from ``not_a_knot``) at ``xnew`` float64 (m,) inside [x[0], x[-1]], as ``PPoly.__call__``
+    computes it: intervals closed on the left (the last also on the right),
+    ``c3 + c2 s + c1 s^2 + c0 s^3`` summed in that order with s = xnew - x[i]."""
+    i = np.clip(np.searchsorted(x, xnew, side="right") - 1, 0, x.shape[0] - 2)
+    s = xnew - x[i]
+    res = 0.0 + c[3, i]
+    res = res + c[2, i] * s
+    z = s * s
+    res = res + c[1, i] * z
+    return res + c[0, i] * (z * s)
