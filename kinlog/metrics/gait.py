@@ -49,7 +49,7 @@ import numpy as np
 from scipy.signal import butter, filtfilt, find_peaks
 
 from kinlog.joints import JointSet, role
-from kinlog.metrics.runfilter import butter2, evaluate, filtfilt_odd, not_a_knot
+from kinlog.metrics.runfilter import butter2, filtfilt_odd, spline_runs
 
 STRIDE_MIN_S = 0.5
 STRIDE_MAX_S = 2.5
@@ -154,20 +154,35 @@ def lowpass_runs(t_ns: np.ndarray, x: np.ndarray, cutoff_hz: float = KNEE_CUTOFF
         return Lowpassed(out, 0, True)
     cut = np.flatnonzero((np.diff(ok) > 1) | (np.diff(t[ok]) > run_gap_s * 1e9)) + 1
     dropped = 0
+    runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     for run in np.split(ok, cut):
         run = run[np.r_[True, np.diff(t[run]) > 0]]  # a repeated time stamp: its first value
         tr = (t[run] - t[run[0]]) / 1e9
-        if run.size < 4 or tr[-1] < 1.0 / cutoff_hz or np.median(np.diff(tr)) * 2.5 * cutoff_hz >= 1.0:
+        med = np.median(np.diff(tr)) if run.size >= 4 else np.nan
+        if run.size < 4 or tr[-1] < 1.0 / cutoff_hz or med * 2.5 * cutoff_hz >= 1.0:
             dropped += int(run.size)
             continue
-        step = min(float(np.median(np.diff(tr))), 1.0 / FILTER_RATE_HZ)
-        m = int(np.ceil(tr[-1] / step)) + 1
-        grid = np.linspace(0.0, tr[-1], m)
-        # runfilter: scipy's butter / CubicSpline / sosfiltfilt, bit for bit, without their per-call cost
-        sos, zi = butter2(cutoff_hz * 2.0 * (grid[1] - grid[0]))
-        y = filtfilt_odd(sos, zi, evaluate(tr, not_a_knot(tr, x[run]), grid))
-        out[run] = evaluate(grid, not_a_knot(grid, y), tr)
+        step = min(float(med), 1.0 / FILTER_RATE_HZ)
+        runs.append((run, tr, np.linspace(0.0, tr[-1], int(np.ceil(tr[-1] / step)) + 1)))
+    if runs:
+        out[np.concatenate([r[0] for r in runs])] = _filter_runs(runs, x, cutoff_hz)
     return Lowpassed(out, dropped, True)
+
+
+def _filter_runs(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], x: np.ndarray, cutoff_hz: float) -> np.ndarray:
+    """``lowpass_runs``' filtered values of its runs (index array, times s from the run's start,
+    uniform grid s), one after the other: every run's spline onto its grid, the grid's
+    Butterworth at ``cutoff_hz`` forwards and backwards, the spline back at the run's times
+    (``runfilter``: scipy's CubicSpline / butter / sosfiltfilt bit for bit, splines of all
+    runs in one solve)."""
+    tr = np.concatenate([r[1] for r in runs])
+    grids = np.concatenate([r[2] for r in runs])
+    bounds = np.cumsum([0] + [r[0].size for r in runs])
+    g_bounds = np.cumsum([0] + [r[2].size for r in runs])
+    on_grid = spline_runs(tr, x[np.concatenate([r[0] for r in runs])], bounds, grids, g_bounds)
+    filtered = [filtfilt_odd(*butter2(cutoff_hz * 2.0 * (g[1] - g[0])), on_grid[g_bounds[k]:g_bounds[k + 1]])
+                for k, (_, _, g) in enumerate(runs)]
+    return spline_runs(grids, np.concatenate(filtered), g_bounds, tr, bounds)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

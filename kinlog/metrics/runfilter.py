@@ -20,8 +20,14 @@ import numpy as np
 from scipy.linalg import lapack
 from scipy.signal import sosfilt
 
+try:  # the loop behind scipy.signal.sosfilt; the public function is the fallback (same numbers)
+    from scipy.signal._sosfilt import _sosfilt
+except ImportError:  # pragma: no cover - another scipy layout
+    _sosfilt = None
+
 # scipy.signal.buttap(2)'s poles: -exp(i pi m / (2 N)), m = -1, 1
 _POLES2 = -np.exp(1j * np.pi * np.arange(-1, 2, 2, dtype=np.float64) / (2 * 2))
+_B_ONES = np.array([1.0, 2.0, 1.0])
 # sosfiltfilt's default odd padding of one section with non-zero b2 and a2: 3 * (2 + 1)
 _PADLEN = 9
 
@@ -40,15 +46,14 @@ def butter2(wn: float) -> tuple[np.ndarray, np.ndarray]:
     k = 1.0 * wo**2
     p_z = (4.0 + p) / (4.0 - p)
     k_z = k * np.real(np.prod(4.0 - np.zeros(0)) / np.prod(4.0 - p))
-    # zpk2sos: _cplxreal's averaged pair, one section b = [1, 2, 1], a = poly(p1, conj(p1))
-    order = np.lexsort((abs(p_z.imag), p_z.real))
-    p_z = p_z[order]
+    # zpk2sos: _cplxreal's averaged pair (one pole of each sign of imaginary part, so its
+    # sort changes nothing), one section b = poly(-1, -1) = [1, 2, 1], a = poly(p1, conj(p1));
+    # poly's first convolution, by [1], is exact: a = [1, -p1] * [1, -conj(p1)]
     p1 = ((p_z[p_z.imag > 0] + p_z[p_z.imag < 0].conj()) / 2)[0]
-    a = np.ones((1,), dtype=np.complex128)
-    for zero in (p1, p1.conj()):
-        a = np.convolve(a, np.stack((np.ones_like(p1), -zero)), mode="full")
+    one = np.ones_like(p1)
+    a = np.convolve(np.stack((one, -p1)), np.stack((one, -p1.conj())), mode="full")
     sos = np.zeros((1, 6))
-    sos[0, :3] = np.multiply(np.ones(1), np.convolve(np.convolve(np.ones(1), [1.0, 1.0]), [1.0, 1.0]))
+    sos[0, :3] = _B_ONES
     sos[0, 3:] = np.real(a)
     sos[0][:3] *= np.asarray(k_z).real
     return sos, _sosfilt_zi1(sos)
@@ -80,9 +85,19 @@ def filtfilt_odd(sos: np.ndarray, zi: np.ndarray, x: np.ndarray) -> np.ndarray:
     if x.shape[-1] <= _PADLEN:
         raise ValueError(f"The length of the input vector x must be greater than padlen, which is {_PADLEN}.")
     ext = np.concatenate((2 * x[0:1] - x[_PADLEN:0:-1], x, 2 * x[-1:] - x[-2:-(_PADLEN + 2):-1]))
-    y, _ = sosfilt(sos, ext, zi=zi * ext[0:1])
-    y, _ = sosfilt(sos, y[::-1], zi=zi * y[-1:])
+    y = _sosfilt_one(sos, ext, zi * ext[0:1])
+    y = _sosfilt_one(sos, y[::-1], zi * y[-1:])
     return y[::-1][_PADLEN:-_PADLEN]
+
+
+def _sosfilt_one(sos: np.ndarray, x: np.ndarray, zi: np.ndarray) -> np.ndarray:
+    """``scipy.signal.sosfilt(sos, x, zi=zi)[0]`` of a 1-D float64 x and zi (1, 2): the same
+    compiled loop, without the public function's axis handling (~10x its cost on a short run)."""
+    if _sosfilt is None:
+        return sosfilt(sos, x, zi=zi)[0]
+    y = np.array(x, dtype=np.float64, order="C").reshape(1, -1)
+    _sosfilt(sos, y, np.array(zi, dtype=np.float64, order="C").reshape(1, 1, 2))
+    return y.reshape(-1)
 
 
 def not_a_knot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -132,6 +147,70 @@ def evaluate(x: np.ndarray, c: np.ndarray, xnew: np.ndarray) -> np.ndarray:
     ``c3 + c2 s + c1 s^2 + c0 s^3`` summed in that order with s = xnew - x[i]."""
     i = np.clip(np.searchsorted(x, xnew, side="right") - 1, 0, x.shape[0] - 2)
     s = xnew - x[i]
+    res = 0.0 + c[3, i]
+    res = res + c[2, i] * s
+    z = s * s
+    res = res + c[1, i] * z
+    return res + c[0, i] * (z * s)
+
+
+def spline_runs(x: np.ndarray, y: np.ndarray, bounds: np.ndarray, at: np.ndarray, at_bounds: np.ndarray) -> np.ndarray:
+    """``CubicSpline(x[r], y[r])(at[r])`` for every run r at once, bit for bit.
+
+    x, y float64 (n,): the runs' knots and values one after the other, run r being
+    ``bounds[r]:bounds[r + 1]`` (>= 4 knots, x strictly ascending inside a run); at float64
+    (m,) the points of run r at ``at_bounds[r]:at_bounds[r + 1]``, inside that run's knots.
+    bounds, at_bounds int (n_runs + 1,). Returns float64 (m,).
+
+    The runs' tridiagonal systems are solved as one block-diagonal system: between two blocks
+    the couplings are 0, so ``dgtsv``'s elimination and back-substitution there multiply by 0
+    and each block gets the numbers it gets alone.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    first, last = np.asarray(bounds[:-1]), np.asarray(bounds[1:]) - 1
+    if np.any(last - first < 3):
+        raise ValueError("a not-a-knot spline here needs >= 4 knots per run")
+    n = x.shape[0]
+    with np.errstate(divide="ignore", invalid="ignore"):  # the intervals between runs are not used
+        dx = np.diff(x)
+        slope = np.diff(y) / dx
+    diag = np.empty(n)
+    diag[1:-1] = 2 * (dx[:-1] + dx[1:])
+    upper = np.empty(n - 1)  # superdiagonal of rows 0..n-2
+    upper[1:] = dx[:-1]
+    lower = np.empty(n - 1)  # subdiagonal of rows 1..n-1
+    lower[:-1] = dx[1:]
+    b = np.empty(n)
+    with np.errstate(invalid="ignore", over="ignore"):
+        b[1:-1] = 3 * (dx[1:] * slope[:-1] + dx[:-1] * slope[1:])
+    # the not-a-knot rows of each run, in the scalar arithmetic CubicSpline uses
+    for i, j in zip(first.tolist(), last.tolist(), strict=True):
+        diag[i], diag[j] = dx[i + 1], dx[j - 2]
+        upper[i], lower[j - 1] = x[i + 2] - x[i], x[j] - x[j - 2]
+        d = x[i + 2] - x[i]
+        b[i] = ((dx[i] + 2 * d) * dx[i + 1] * slope[i] + dx[i] ** 2 * slope[i + 1]) / d
+        d = x[j] - x[j - 2]
+        b[j] = (dx[j - 1] ** 2 * slope[j - 2] + (2 * d + dx[j - 1]) * dx[j - 2] * slope[j - 1]) / d
+    upper[last[:-1]] = 0.0  # no coupling between runs
+    lower[last[:-1]] = 0.0
+    *_, s, info = lapack.dgtsv(lower, diag, upper, b.reshape(n, 1), 1, 1, 1, 1)
+    if info != 0:
+        raise np.linalg.LinAlgError("singular matrix" if info > 0 else f"dgtsv: illegal argument {-info}")
+    s = s.reshape(n)
+    with np.errstate(invalid="ignore", over="ignore"):
+        t = (s[:-1] + s[1:] - 2 * slope) / dx
+        c = np.stack((t / dx, (slope - s[:-1]) / dx - t, s[:-1], y[:-1]))
+    # each point's interval, as PPoly finds it inside its run
+    i = np.empty(np.asarray(at).shape[0], dtype=np.intp)
+    for r, (a0, a1) in enumerate(zip(at_bounds[:-1], at_bounds[1:], strict=True)):
+        k0, k1 = int(bounds[r]), int(bounds[r + 1])
+        i[a0:a1] = k0 + np.clip(np.searchsorted(x[k0:k1], at[a0:a1], side="right") - 1, 0, k1 - k0 - 2)
+    return _horner_as_ppoly(x, c, i, np.asarray(at, dtype=np.float64))
+
+
+def _horner_as_ppoly(x: np.ndarray, c: np.ndarray, i: np.ndarray, at: np.ndarray) -> np.ndarray:
+    s = at - x[i]
     res = 0.0 + c[3, i]
     res = res + c[2, i] * s
     z = s * s

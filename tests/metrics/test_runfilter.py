@@ -73,6 +73,24 @@ def test_spline_and_filter_are_scipys_bit_for_bit():
             assert runfilter.filtfilt_odd(sos, zi, y).tobytes() == sosfiltfilt(sos, y).tobytes()
 
 
+def test_spline_runs_is_one_scipy_spline_per_run_bit_for_bit():
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        knots, values, at, ref = [], [], [], []
+        for r in range(int(rng.integers(1, 15))):
+            n = int(rng.integers(4, 150))
+            x = np.cumsum(rng.uniform(0.005, 0.06, n))
+            x = np.linspace(0.0, x[-1] - x[0], n) if r % 2 else x - x[0]  # every run starts at 0
+            y = np.zeros(n) if rng.random() < 0.1 else rng.normal(size=n) * 10 ** rng.uniform(-3, 3)
+            a = np.sort(np.r_[rng.uniform(0.0, x[-1], int(rng.integers(0, 50))), x])
+            knots.append(x), values.append(y), at.append(a), ref.append(CubicSpline(x, y)(a))
+        bounds = np.cumsum([0] + [k.size for k in knots])
+        at_bounds = np.cumsum([0] + [a.size for a in at])
+        out = runfilter.spline_runs(np.concatenate(knots), np.concatenate(values), bounds, np.concatenate(at),
+                                    at_bounds)
+        assert out.tobytes() == np.concatenate(ref).tobytes()
+
+
 def test_spline_interpolates_and_reproduces_a_cubic():
     x = np.array([0.0, 0.3, 0.5, 1.1, 1.2, 2.0])
     y = 2.0 - x + 0.5 * x**2 - 0.25 * x**3  # not-a-knot reproduces a cubic exactly
@@ -85,6 +103,9 @@ def test_spline_interpolates_and_reproduces_a_cubic():
 def test_bad_inputs_are_refused():
     with pytest.raises(ValueError, match=">= 4 knots"):
         runfilter.not_a_knot(np.arange(3.0), np.zeros(3))
+    with pytest.raises(ValueError, match=">= 4 knots per run"):
+        runfilter.spline_runs(np.r_[np.arange(4.0), np.arange(3.0)], np.zeros(7), np.array([0, 4, 7]),
+                              np.zeros(2), np.array([0, 1, 2]))
     sos, zi = runfilter.butter2(0.1)
     with pytest.raises(ValueError, match="padlen"):
         runfilter.filtfilt_odd(sos, zi, np.zeros(9))
