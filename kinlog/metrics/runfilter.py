@@ -6,7 +6,7 @@ padding and initial conditions) cost far more than the arithmetic. These functio
 same floating-point operations in the same order and call the same compiled routines
 (LAPACK ``dgtsv``, scipy's ``sosfilt``), so their results are bit-identical to
 ``scipy.signal.butter(2, wn, output="sos")``, ``scipy.interpolate.CubicSpline(x, y)(xnew)``
-(not-a-knot ends) and ``scipy.signal.sosfiltfilt(sos, x)``; tests/metrics/test_runfilter.py
+(not-a-knot ends; many runs in one solve) and ``scipy.signal.sosfiltfilt(sos, x)``; tests/metrics/test_runfilter.py
 compares them bit for bit with scipy.
 
 Pure numpy + scipy: no I/O.
@@ -98,60 +98,6 @@ def _sosfilt_one(sos: np.ndarray, x: np.ndarray, zi: np.ndarray) -> np.ndarray:
     y = np.array(x, dtype=np.float64, order="C").reshape(1, -1)
     _sosfilt(sos, y, np.array(zi, dtype=np.float64, order="C").reshape(1, 1, 2))
     return y.reshape(-1)
-
-
-def not_a_knot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Coefficients float64 (4, n - 1) of ``scipy.interpolate.CubicSpline(x, y)`` (not-a-knot
-    ends; ``.c``, highest power first, local to each interval's left knot).
-
-    x float64 (n,) strictly ascending, n >= 4; y float64 (n,).
-
-    Raises:
-        ValueError: fewer than 4 knots; np.linalg.LinAlgError: a singular system.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    n = x.shape[0]
-    if n < 4:
-        raise ValueError(f"a not-a-knot spline here needs >= 4 knots, got {n}")
-    dx = np.diff(x)
-    slope = np.diff(y, axis=0) / dx
-    diag = np.empty(n)
-    diag[1:-1] = 2 * (dx[:-1] + dx[1:])
-    diag[0], diag[-1] = dx[1], dx[-2]
-    upper = np.empty(n - 1)  # A[0, 1:]
-    upper[1:] = dx[:-1]
-    upper[0] = x[2] - x[0]
-    lower = np.empty(n - 1)  # A[2, :-1]
-    lower[:-1] = dx[1:]
-    lower[-1] = x[-1] - x[-3]
-    b = np.empty(n)
-    b[1:-1] = 3 * (dx[1:] * slope[:-1] + dx[:-1] * slope[1:])
-    d = x[2] - x[0]
-    b[0] = ((dx[0] + 2 * d) * dx[1] * slope[0] + dx[0] ** 2 * slope[1]) / d
-    d = x[-1] - x[-3]
-    b[-1] = (dx[-1] ** 2 * slope[-2] + (2 * d + dx[-1]) * dx[-2] * slope[-1]) / d
-    *_, s, info = lapack.dgtsv(lower, diag, upper, b.reshape(n, 1), 1, 1, 1, 1)
-    if info != 0:
-        raise np.linalg.LinAlgError("singular matrix" if info > 0 else f"dgtsv: illegal argument {-info}")
-    s = s.reshape(n)
-    # CubicHermiteSpline's coefficients from the knot derivatives s
-    t = (s[:-1] + s[1:] - 2 * slope) / dx
-    return np.stack((t / dx, (slope - s[:-1]) / dx - t, s[:-1], y[:-1]))
-
-
-def evaluate(x: np.ndarray, c: np.ndarray, xnew: np.ndarray) -> np.ndarray:
-    """Value of the piecewise cubic (breaks ``x`` float64 (n,), coefficients ``c`` (4, n - 1)
-    from ``not_a_knot``) at ``xnew`` float64 (m,) inside [x[0], x[-1]], as ``PPoly.__call__``
-    computes it: intervals closed on the left (the last also on the right),
-    ``c3 + c2 s + c1 s^2 + c0 s^3`` summed in that order with s = xnew - x[i]."""
-    i = np.clip(np.searchsorted(x, xnew, side="right") - 1, 0, x.shape[0] - 2)
-    s = xnew - x[i]
-    res = 0.0 + c[3, i]
-    res = res + c[2, i] * s
-    z = s * s
-    res = res + c[1, i] * z
-    return res + c[0, i] * (z * s)
 
 
 def spline_runs(x: np.ndarray, y: np.ndarray, bounds: np.ndarray, at: np.ndarray, at_bounds: np.ndarray) -> np.ndarray:

@@ -56,6 +56,10 @@ def test_butter2_refuses_an_impossible_cut_off(wn):
         runfilter.butter2(wn)
 
 
+def _one_run(x, y, at):
+    return runfilter.spline_runs(x, y, np.array([0, x.size]), at, np.array([0, at.size]))
+
+
 def test_spline_and_filter_are_scipys_bit_for_bit():
     rng = np.random.default_rng(11)
     for i in range(300):
@@ -64,10 +68,7 @@ def test_spline_and_filter_are_scipys_bit_for_bit():
         x = np.linspace(0.0, x[-1] - x[0], n) if i % 3 == 0 else x - x[0]
         y = rng.normal(size=n) * 10 ** rng.uniform(-3, 3)
         at = np.sort(np.r_[rng.uniform(0.0, x[-1], 40), x])  # every knot and the last one too
-        c = runfilter.not_a_knot(x, y)
-        spline = CubicSpline(x, y)
-        assert c.tobytes() == spline.c.tobytes()
-        assert runfilter.evaluate(x, c, at).tobytes() == spline(at).tobytes()
+        assert _one_run(x, y, at).tobytes() == CubicSpline(x, y)(at).tobytes()
         if n > 9:
             sos, zi = runfilter.butter2(float(rng.uniform(0.01, 0.6)))
             assert runfilter.filtfilt_odd(sos, zi, y).tobytes() == sosfiltfilt(sos, y).tobytes()
@@ -94,15 +95,12 @@ def test_spline_runs_is_one_scipy_spline_per_run_bit_for_bit():
 def test_spline_interpolates_and_reproduces_a_cubic():
     x = np.array([0.0, 0.3, 0.5, 1.1, 1.2, 2.0])
     y = 2.0 - x + 0.5 * x**2 - 0.25 * x**3  # not-a-knot reproduces a cubic exactly
-    c = runfilter.not_a_knot(x, y)
     at = np.linspace(0.0, 2.0, 41)
-    np.testing.assert_allclose(runfilter.evaluate(x, c, at), 2.0 - at + 0.5 * at**2 - 0.25 * at**3, atol=1e-12)
-    assert runfilter.evaluate(x, c, x).tolist() == pytest.approx(y.tolist(), abs=1e-14)
+    np.testing.assert_allclose(_one_run(x, y, at), 2.0 - at + 0.5 * at**2 - 0.25 * at**3, atol=1e-12)
+    assert _one_run(x, y, x).tolist() == pytest.approx(y.tolist(), abs=1e-14)
 
 
 def test_bad_inputs_are_refused():
-    with pytest.raises(ValueError, match=">= 4 knots"):
-        runfilter.not_a_knot(np.arange(3.0), np.zeros(3))
     with pytest.raises(ValueError, match=">= 4 knots per run"):
         runfilter.spline_runs(np.r_[np.arange(4.0), np.arange(3.0)], np.zeros(7), np.array([0, 4, 7]),
                               np.zeros(2), np.array([0, 1, 2]))
