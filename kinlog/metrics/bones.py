@@ -11,6 +11,8 @@ Pure numpy: no I/O.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from kinlog.joints import PAPER_TABLE1_BONES, V2_TO_AZURE, JointSet
@@ -34,6 +36,12 @@ def bone_table(js: JointSet) -> list[tuple[str, int, int]]:
     The paper's Table I bones come first, in the paper's row order and spelling (those the
     joint set can express), then every other bone of the joint set in its own order.
     """
+    return list(_bone_table(js))
+
+
+@lru_cache(maxsize=16)
+def _bone_table(js: JointSet) -> tuple[tuple[str, int, int], ...]:
+    # a report asks for the table of its one or two joint sets hundreds of times
     out: list[tuple[str, int, int]] = []
     seen: set[frozenset[int]] = set()
     for name in PAPER_TABLE1_BONES:
@@ -50,12 +58,12 @@ def bone_table(js: JointSet) -> list[tuple[str, int, int]]:
             continue
         seen.add(key)
         out.append((f"{_v2_name(js, a)}-{_v2_name(js, b)}", int(ia), int(ib)))
-    return out
+    return tuple(out)
 
 
 def table1_bones(js: JointSet) -> list[str]:
     """Names of the paper's Table I bones the joint set has (paper order)."""
-    names = {n for n, _, _ in bone_table(js)}
+    names = {n for n, _, _ in _bone_table(js)}
     return [b for b in PAPER_TABLE1_BONES if b in names]
 
 

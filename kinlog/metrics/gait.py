@@ -274,6 +274,20 @@ def frame_interval_s(t_ns: np.ndarray) -> float:
     return float(np.median(d)) / 1e9 if d.size else float("nan")
 
 
+def frames_in(t_ns: np.ndarray, bounds: np.ndarray, closed: bool = False) -> list[slice] | list[np.ndarray]:
+    """The frames of ``t_ns`` (int64 (n,)) in each window [bounds[i], bounds[i + 1]) (``closed``:
+    [bounds[i], bounds[i + 1]]), bounds int64 (m,) ns: slices when ``t_ns`` is ascending (a
+    binary search, not a pass over the series per window), else boolean masks; either selects
+    the same frames in the same order."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    b = np.asarray(bounds, dtype=np.int64)
+    if t.size < 2 or bool(np.all(t[1:] >= t[:-1])):
+        lo = np.searchsorted(t, b[:-1], side="left")
+        hi = np.searchsorted(t, b[1:], side="right" if closed else "left")
+        return [slice(int(i), max(int(i), int(j))) for i, j in zip(lo, hi, strict=True)]
+    return [(t >= s0) & ((t <= s1) if closed else (t < s1)) for s0, s1 in zip(b[:-1], b[1:], strict=True)]
+
+
 def resample_uniform(t_ns: np.ndarray, x: np.ndarray, max_gap_s: float = 0.25) -> tuple[np.ndarray, np.ndarray, float]:
     """Linear resampling of a 1-D series onto a uniform grid at the median interval.
 
@@ -451,11 +465,10 @@ def knee_rom_per_cycle(t_ns: np.ndarray, angle: np.ndarray, strikes: np.ndarray,
     t = np.asarray(t_ns, dtype=np.int64)
     a = np.asarray(angle, dtype=np.float64)
     out = []
-    for s0, s1 in zip(strikes[:-1], strikes[1:], strict=True):
-        sel = (t >= s0) & (t < s1)
-        if sel.sum() < 3:
-            continue
+    for sel in frames_in(t, strikes):
         v = a[sel]
+        if v.size < 3:
+            continue
         if np.isfinite(v).mean() < min_cover:
             continue
         out.append(np.nanmax(v) - np.nanmin(v))
@@ -496,13 +509,12 @@ def stride_cycles(t_ns: np.ndarray, x: np.ndarray, strikes: np.ndarray, n_points
     dur = np.diff(st)
     med = np.median(dur)
     cycles = []
-    for s0, s1, d in zip(st[:-1], st[1:], dur, strict=True):
+    for s0, d, sel in zip(st[:-1], dur, frames_in(t, st, closed=True), strict=True):
         if d > 1.6 * med or (starts is not None and not starts[0] <= s0 < starts[1]):
             continue
-        sel = (t >= s0) & (t <= s1)
         v = x[sel]
         ok = np.isfinite(v)
-        if sel.sum() < 5 or ok.mean() < min_cover:
+        if v.size < 5 or ok.mean() < min_cover:
             continue
         tt = (t[sel][ok] - s0).astype(np.float64)
         grid = np.linspace(0.0, float(d), n_points)

@@ -48,6 +48,7 @@ from kinlog.metrics.gait import (
     STRIDE_MIN_S,
     BodyAxes,
     body_axes,
+    frames_in,
     heel_strikes,
     knee_flexion,
     lowpass_runs,
@@ -160,6 +161,7 @@ def stride_table(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, valid: n
         to = ev.toe_off_ns[s]
         at = positions_at(t, feet[s], hs)
         at_o = positions_at(t, feet[o], hs)
+        frames = frames_in(t, hs)
         for i in range(len(hs) - 1):
             a, b = int(hs[i]), int(hs[i + 1])
             d = (b - a) / 1e9
@@ -174,7 +176,7 @@ def stride_table(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, valid: n
                 step_t = np.nan
             inside = to[(to > a) & (to < b)]
             stance = 100.0 * (int(inside[0]) - a) / (b - a) if inside.size else np.nan
-            k = flex[s][(t >= a) & (t < b)]
+            k = flex[s][frames[i]]
             ok = np.isfinite(k)
             rng_k, peak = ((float(k[ok].max() - k[ok].min()), float(k[ok].max()))
                            if k.size >= 3 and ok.mean() >= MIN_COVER else (np.nan, np.nan))
