@@ -43,7 +43,9 @@ Pure numpy (+ scipy.signal): no I/O.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.signal import butter, filtfilt, find_peaks
@@ -314,23 +316,25 @@ def resample_uniform(t_ns: np.ndarray, x: np.ndarray, max_gap_s: float = 0.25) -
     return grid, out, dt
 
 
-def autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
+def autocorrelation(x: np.ndarray, max_lag: int, min_lag: int = 0) -> np.ndarray:
     """Normalised autocorrelation r(k), k = 0..max_lag, of a series with NaN gaps.
 
     r(k) = sum a_t a_{t+k} / sqrt(sum a_t^2 * sum a_{t+k}^2) over the pairs where both have a
-    value, a = x - mean(x). float64 (max_lag + 1,); NaN where fewer than 3 pairs.
+    value, a = x - mean(x). float64 (max_lag + 1,); NaN where fewer than 3 pairs, and below
+    ``min_lag`` (not computed).
     """
     x = np.asarray(x, dtype=np.float64)
     ok = np.isfinite(x)
     out = np.full(max_lag + 1, np.nan)
-    if ok.sum() < 3:
+    if np.count_nonzero(ok) < 3:
         return out
     a = np.where(ok, x - x[ok].mean(), 0.0)
-    for k in range(min(max_lag, len(x) - 1) + 1):
-        both = ok[: len(x) - k] & ok[k:]
-        if both.sum() < 3:
+    n = len(x)
+    for k in range(max(min_lag, 0), min(max_lag, n - 1) + 1):
+        both = ok[: n - k] & ok[k:]
+        if np.count_nonzero(both) < 3:
             continue
-        u, v = a[: len(x) - k][both], a[k:][both]
+        u, v = a[: n - k][both], a[k:][both]
         den = np.sqrt((u @ u) * (v @ v))
         out[k] = (u @ v) / den if den > 0 else np.nan
     return out
@@ -345,8 +349,8 @@ def dominant_period(x: np.ndarray, dt: float, lo_s: float = STRIDE_MIN_S,
     if not np.isfinite(dt) or dt <= 0:
         return float("nan"), float("nan")
     hi = int(np.ceil(hi_s / dt))
-    r = autocorrelation(x, hi + 1)
     lo = max(1, int(np.floor(lo_s / dt)))
+    r = autocorrelation(x, hi + 1, min_lag=lo - 1)  # the lags the peak search reads
     best_k, best = -1, -np.inf
     for k in range(lo, min(hi, len(r) - 2) + 1):
         if np.isfinite(r[k]) and r[k] >= r[k - 1] and r[k] >= r[k + 1] and r[k] > best:
@@ -409,19 +413,17 @@ def foot_extrema(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, side: st
     if not axes.ok:
         return np.zeros(0, dtype=np.int64)
     foot = role(js, _side_roles(side)[3])
-    s = sign * ((pos[:, foot] - pos[:, role(js, "pelvis")]) @ axes.forward)
-    grid, x, dt = resample_uniform(t_ns, s)
+    s = (pos[:, foot] - pos[:, role(js, "pelvis")]) @ axes.forward
+    # the minima's signal is the maxima's negated, exactly: its resampling, autocorrelation and
+    # (linear) filter come out negated bit for bit, so both share one computation
+    sig = _shared_foot_signal(t_ns, s, cutoff_hz) if sign in (1.0, -1.0) else _foot_signal(t_ns, sign * s, cutoff_hz)
+    if sig is None:
+        return np.zeros(0, dtype=np.int64)
+    grid, x, dt, period, filled = sig
+    if sign == -1.0:
+        x, filled = -x, -filled
     ok = np.isfinite(x)
-    if ok.sum() < 5:
-        return np.zeros(0, dtype=np.int64)
-    period, _ = dominant_period(x, dt)
-    if not np.isfinite(period):
-        return np.zeros(0, dtype=np.int64)
     lo_v, hi_v = np.percentile(x[ok], [5, 95])
-    filled = np.interp(np.arange(len(x)), np.flatnonzero(ok), x[ok])
-    if cutoff_hz > 0 and 1.0 / dt > 2.5 * cutoff_hz and len(filled) > 15:
-        b_f, a_f = butter(2, cutoff_hz * 2.0 * dt)
-        filled = filtfilt(b_f, a_f, filled)
     peaks, _ = find_peaks(filled, distance=max(1, int(0.4 * period / dt)), prominence=0.25 * (hi_v - lo_v))
     peaks = peaks[ok[peaks]]
     # parabolic refinement
@@ -435,6 +437,49 @@ def foot_extrema(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, side: st
             d = np.where(np.isfinite(den) & (den < 0), 0.5 * (a - c) / den, 0.0)
         shift[inner] = np.clip(np.nan_to_num(d), -0.5, 0.5)
     return grid[peaks] + np.rint(shift * dt * 1e9).astype(np.int64)
+
+
+FootSignal = tuple[np.ndarray, np.ndarray, float, float, np.ndarray]
+# the last few foot signals (content digest -> FootSignal): the heel strikes and toe offs of a
+# foot are asked for one after the other (gait(), then the stride table's toe offs)
+_FOOT_SIGNALS: dict[bytes, FootSignal | None] = {}
+_FOOT_SIGNALS_KEPT = 4
+
+
+def _foot_signal(t_ns: np.ndarray, s: np.ndarray, cutoff_hz: float) -> FootSignal | None:
+    """(grid int64 (m,) ns, resampled float64 (m,), dt s, dominant period s, gap-bridged and
+    low-passed float64 (m,)) of ``foot_extrema``'s signal ``s`` (n,); None when undetermined."""
+    grid, x, dt = resample_uniform(t_ns, s)
+    ok = np.isfinite(x)
+    if ok.sum() < 5:
+        return None
+    period, _ = dominant_period(x, dt)
+    if not np.isfinite(period):
+        return None
+    filled = np.interp(np.arange(len(x)), np.flatnonzero(ok), x[ok])
+    if cutoff_hz > 0 and 1.0 / dt > 2.5 * cutoff_hz and len(filled) > 15:
+        b_f, a_f = _butter_ba(cutoff_hz * 2.0 * dt)
+        filled = filtfilt(b_f, a_f, filled)
+    return grid, x, dt, period, filled
+
+
+def _shared_foot_signal(t_ns: np.ndarray, s: np.ndarray, cutoff_hz: float) -> FootSignal | None:
+    """``_foot_signal`` of (t_ns, s), kept for the next call with the same content (the
+    returned arrays are shared: not to be modified)."""
+    t = np.ascontiguousarray(t_ns, dtype=np.int64)
+    s = np.ascontiguousarray(s, dtype=np.float64)
+    key = hashlib.blake2b(t.tobytes() + s.tobytes() + repr(float(cutoff_hz)).encode(), digest_size=20).digest()
+    if key not in _FOOT_SIGNALS:
+        while len(_FOOT_SIGNALS) >= _FOOT_SIGNALS_KEPT:
+            _FOOT_SIGNALS.pop(next(iter(_FOOT_SIGNALS)))
+        _FOOT_SIGNALS[key] = _foot_signal(t, s, cutoff_hz)
+    return _FOOT_SIGNALS[key]
+
+
+@lru_cache(maxsize=64)
+def _butter_ba(wn: float) -> tuple[np.ndarray, np.ndarray]:
+    """``butter(2, wn)`` (b, a), designed once per cut-off (a sensor's series share one rate)."""
+    return butter(2, wn)
 
 
 def _intervals_s(strikes: list[np.ndarray]) -> np.ndarray:
