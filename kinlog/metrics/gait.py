@@ -154,37 +154,88 @@ def lowpass_runs(t_ns: np.ndarray, x: np.ndarray, cutoff_hz: float = KNEE_CUTOFF
     ok = np.flatnonzero(np.isfinite(x))
     if ok.size == 0:
         return Lowpassed(out, 0, True)
-    cut = np.flatnonzero((np.diff(ok) > 1) | (np.diff(t[ok]) > run_gap_s * 1e9)) + 1
-    dropped = 0
-    runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    for run in np.split(ok, cut):
-        run = run[np.r_[True, np.diff(t[run]) > 0]]  # a repeated time stamp: its first value
-        tr = (t[run] - t[run[0]]) / 1e9
-        med = np.median(np.diff(tr)) if run.size >= 4 else np.nan
-        if run.size < 4 or tr[-1] < 1.0 / cutoff_hz or med * 2.5 * cutoff_hz >= 1.0:
-            dropped += int(run.size)
-            continue
-        step = min(float(med), 1.0 / FILTER_RATE_HZ)
-        runs.append((run, tr, np.linspace(0.0, tr[-1], int(np.ceil(tr[-1] / step)) + 1)))
-    if runs:
-        out[np.concatenate([r[0] for r in runs])] = _filter_runs(runs, x, cutoff_hz)
-    return Lowpassed(out, dropped, True)
+    runs = _runs(t, ok, cutoff_hz, run_gap_s)
+    if runs.bounds.size > 1:
+        out[runs.index] = _filter_runs(runs, x[runs.index], cutoff_hz)
+    return Lowpassed(out, runs.dropped, True)
 
 
-def _filter_runs(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], x: np.ndarray, cutoff_hz: float) -> np.ndarray:
-    """``lowpass_runs``' filtered values of its runs (index array, times s from the run's start,
-    uniform grid s), one after the other: every run's spline onto its grid, the grid's
-    Butterworth at ``cutoff_hz`` forwards and backwards, the spline back at the run's times
-    (``runfilter``: scipy's CubicSpline / butter / sosfiltfilt bit for bit, splines of all
-    runs in one solve)."""
-    tr = np.concatenate([r[1] for r in runs])
-    grids = np.concatenate([r[2] for r in runs])
-    bounds = np.cumsum([0] + [r[0].size for r in runs])
-    g_bounds = np.cumsum([0] + [r[2].size for r in runs])
-    on_grid = spline_runs(tr, x[np.concatenate([r[0] for r in runs])], bounds, grids, g_bounds)
-    filtered = [filtfilt_odd(*butter2(cutoff_hz * 2.0 * (g[1] - g[0])), on_grid[g_bounds[k]:g_bounds[k + 1]])
-                for k, (_, _, g) in enumerate(runs)]
-    return spline_runs(grids, np.concatenate(filtered), g_bounds, tr, bounds)
+@dataclass(frozen=True)
+class _Runs:
+    """``lowpass_runs``' runs one after the other: frame ``index`` (n,), times ``tr`` (n,) s from
+    the run's first frame, run r at ``bounds[r]:bounds[r + 1]``; its filter grid (uniform, s) at
+    ``grid[g_bounds[r]:g_bounds[r + 1]]``; ``dropped``: frames of runs too short to filter."""
+
+    index: np.ndarray
+    tr: np.ndarray
+    bounds: np.ndarray
+    grid: np.ndarray
+    g_bounds: np.ndarray
+    dropped: int
+
+
+def _runs(t: np.ndarray, ok: np.ndarray, cutoff_hz: float, run_gap_s: float) -> _Runs:
+    """The runs of the valid frames ``ok`` (int (n,) ascending) of ``t`` (int64 ns), for all runs
+    at once in the arithmetic the per-run loop had: a repeated time stamp keeps its first value;
+    a run is filtered when it has >= 4 frames, spans >= 1 / cutoff and its median interval is
+    below 1 / (2.5 cutoff); its grid is ``np.linspace(0, tr[-1], ceil(tr[-1] / step) + 1)``
+    with step = min(median interval, 1 / FILTER_RATE_HZ)."""
+    dt_ok = np.diff(t[ok])
+    start = np.zeros(ok.size, dtype=bool)
+    start[0] = True
+    start[1:] = (np.diff(ok) > 1) | (dt_ok > run_gap_s * 1e9)
+    keep = np.ones(ok.size, dtype=bool)
+    keep[1:] = dt_ok > 0
+    keep |= start
+    run_of = (np.cumsum(start) - 1)[keep]
+    idx = ok[keep]
+    sizes = np.bincount(run_of, minlength=int(start.sum()))
+    first = np.cumsum(sizes) - sizes
+    tr = (t[idx] - np.repeat(t[idx[first]], sizes)) / 1e9
+    med = _run_medians(np.diff(tr), run_of, sizes)
+    last = tr[first + sizes - 1]
+    with np.errstate(invalid="ignore"):
+        good = (sizes >= 4) & ~(last < 1.0 / cutoff_hz) & ~(med * 2.5 * cutoff_hz >= 1.0)
+    dropped = int(sizes[~good].sum())
+    sel = np.repeat(good, sizes)
+    idx, tr, sizes, last = idx[sel], tr[sel], sizes[good], last[good]
+    m = np.ceil(last / np.minimum(med[good], 1.0 / FILTER_RATE_HZ)).astype(np.int64) + 1
+    g_bounds = np.concatenate(([0], np.cumsum(m)))
+    local = (np.arange(g_bounds[-1]) - np.repeat(g_bounds[:-1], m)).astype(np.float64)
+    grid = local * np.repeat((last - 0.0) / (m - 1).astype(np.float64), m) + 0.0  # linspace's steps
+    grid[g_bounds[1:] - 1] = last  # and its exact end
+    return _Runs(idx, tr, np.concatenate(([0], np.cumsum(sizes))), grid, g_bounds, dropped)
+
+
+def _run_medians(d: np.ndarray, run_of: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """``np.median`` of each run's intervals (``d`` = np.diff of the runs' times one after the
+    other, the run of each frame ``run_of``), float64 (n_runs,); NaN for a run of one frame."""
+    inside = run_of[1:] == run_of[:-1]
+    rid = run_of[1:][inside]
+    v = d[inside]
+    v = v[np.lexsort((v, rid))]
+    count = np.maximum(sizes - 1, 0)
+    off = np.cumsum(count) - count
+    half = count // 2
+    out = np.full(sizes.size, np.nan)
+    odd = count % 2 == 1
+    out[odd] = v[off[odd] + half[odd]]
+    even = (count % 2 == 0) & (count > 0)
+    pair = np.stack((v[off[even] + half[even] - 1], v[off[even] + half[even]]), axis=1)
+    out[even] = pair.mean(axis=1)
+    return out
+
+
+def _filter_runs(runs: _Runs, x: np.ndarray, cutoff_hz: float) -> np.ndarray:
+    """``lowpass_runs``' filtered values of ``runs`` (``x`` float64 (n,) their values): every
+    run's spline onto its grid, the grid's Butterworth at ``cutoff_hz`` forwards and backwards,
+    the spline back at the run's times (``runfilter``: scipy's CubicSpline / butter /
+    sosfiltfilt bit for bit, the splines of all runs in one solve)."""
+    gb = runs.g_bounds
+    on_grid = spline_runs(runs.tr, x, runs.bounds, runs.grid, gb)
+    filtered = [filtfilt_odd(*butter2(cutoff_hz * 2.0 * (runs.grid[i + 1] - runs.grid[i])), on_grid[i:j])
+                for i, j in zip(gb[:-1].tolist(), gb[1:].tolist(), strict=True)]
+    return spline_runs(runs.grid, np.concatenate(filtered), gb, runs.tr, runs.bounds)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -119,13 +119,16 @@ def _series(rng, n, fs, drop):
     return t, x
 
 
-@pytest.mark.parametrize("fs, drop", [(30.0, 0.05), (30.0, 0.3), (100.0, 0.1), (200.0, 0.02), (250.0, 0.01)])
+@pytest.mark.parametrize("fs, drop", [(30.0, 0.05), (30.0, 0.3), (30.0, 0.5), (100.0, 0.1), (200.0, 0.02),
+                                      (250.0, 0.01)])
 def test_lowpass_runs_is_the_scipy_version_bit_for_bit(fs, drop):
     rng = np.random.default_rng(int(fs * 10 + drop * 100))
     for _ in range(4):
         t, x = _series(rng, int(rng.integers(50, 3000)), fs, drop)
         if rng.random() < 0.5:
-            t[5] = t[4]  # a repeated time stamp: its first value
+            dup = rng.integers(1, t.size, 6)
+            t[dup] = t[dup - 1]  # repeated time stamps: their first value
+            t = np.maximum.accumulate(t)
         lp = lowpass_runs(t, x, 6.0)
         ref, dropped, filtered = reference_lowpass_runs(t, x, 6.0)
         assert lp.values.tobytes() == ref.tobytes()
