@@ -130,14 +130,17 @@ def spline_runs(x: np.ndarray, y: np.ndarray, bounds: np.ndarray, at: np.ndarray
     b = np.empty(n)
     with np.errstate(invalid="ignore", over="ignore"):
         b[1:-1] = 3 * (dx[1:] * slope[:-1] + dx[:-1] * slope[1:])
-    # the not-a-knot rows of each run, in the scalar arithmetic CubicSpline uses
-    for i, j in zip(first.tolist(), last.tolist(), strict=True):
-        diag[i], diag[j] = dx[i + 1], dx[j - 2]
-        upper[i], lower[j - 1] = x[i + 2] - x[i], x[j] - x[j - 2]
-        d = x[i + 2] - x[i]
-        b[i] = ((dx[i] + 2 * d) * dx[i + 1] * slope[i] + dx[i] ** 2 * slope[i + 1]) / d
-        d = x[j] - x[j - 2]
-        b[j] = (dx[j - 1] ** 2 * slope[j - 2] + (2 * d + dx[j - 1]) * dx[j - 2] * slope[j - 1]) / d
+    # the not-a-knot rows of each run, in CubicSpline's order of operations; its squares are
+    # scalar powers (libm's pow, not always x * x), so they stay scalar here
+    f, j = first, last
+    diag[f], diag[j] = dx[f + 1], dx[j - 2]
+    upper[f], lower[j - 1] = x[f + 2] - x[f], x[j] - x[j - 2]
+    sq_f = np.array([dx[i] ** 2 for i in f.tolist()])
+    sq_j = np.array([dx[i - 1] ** 2 for i in j.tolist()])
+    d = x[f + 2] - x[f]
+    b[f] = ((dx[f] + 2 * d) * dx[f + 1] * slope[f] + sq_f * slope[f + 1]) / d
+    d = x[j] - x[j - 2]
+    b[j] = (sq_j * slope[j - 2] + (2 * d + dx[j - 1]) * dx[j - 2] * slope[j - 1]) / d
     upper[last[:-1]] = 0.0  # no coupling between runs
     lower[last[:-1]] = 0.0
     *_, s, info = lapack.dgtsv(lower, diag, upper, b.reshape(n, 1), 1, 1, 1, 1)
