@@ -4,10 +4,10 @@ A series with gaps has tens of runs, most of them under a second, so scipy's per
 (``butter``'s pole-zero pairing, ``CubicSpline``'s input preparation, ``sosfiltfilt``'s
 padding and initial conditions) cost far more than the arithmetic. These functions do the
 same floating-point operations in the same order and call the same compiled routines
-(LAPACK ``dgtsv``, scipy's ``sosfilt``), so their results are bit-identical to
+(LAPACK ``dgtsv``, scipy's ``sosfilt`` loop), so their results are bit-identical to
 ``scipy.signal.butter(2, wn, output="sos")``, ``scipy.interpolate.CubicSpline(x, y)(xnew)``
-(not-a-knot ends; many runs in one solve) and ``scipy.signal.sosfiltfilt(sos, x)``; tests/metrics/test_runfilter.py
-compares them bit for bit with scipy.
+(not-a-knot ends; many runs in one solve) and ``scipy.signal.sosfiltfilt(sos, x)``;
+tests/metrics/test_runfilter.py compares them bit for bit with scipy.
 
 Pure numpy + scipy: no I/O.
 """

@@ -74,6 +74,14 @@ def test_spline_and_filter_are_scipys_bit_for_bit():
             assert runfilter.filtfilt_odd(sos, zi, y).tobytes() == sosfiltfilt(sos, y).tobytes()
 
 
+def test_the_public_sosfilt_fallback_gives_the_same_numbers(monkeypatch):
+    x = np.random.default_rng(2).normal(size=200)
+    sos, zi = runfilter.butter2(0.07)
+    fast = runfilter.filtfilt_odd(sos, zi, x)
+    monkeypatch.setattr(runfilter, "_sosfilt", None)
+    assert runfilter.filtfilt_odd(sos, zi, x).tobytes() == fast.tobytes() == sosfiltfilt(sos, x).tobytes()
+
+
 def test_spline_runs_is_one_scipy_spline_per_run_bit_for_bit():
     rng = np.random.default_rng(5)
     for _ in range(60):
