@@ -605,15 +605,18 @@ def stride_cycles(t_ns: np.ndarray, x: np.ndarray, strikes: np.ndarray, n_points
     dur = np.diff(st)
     med = np.median(dur)
     cycles = []
+    steps = np.arange(n_points, dtype=np.float64)
     for s0, d, sel in zip(st[:-1], dur, frames_in(t, st, closed=True), strict=True):
         if d > 1.6 * med or (starts is not None and not starts[0] <= s0 < starts[1]):
             continue
         v = x[sel]
         ok = np.isfinite(v)
-        if v.size < 5 or ok.mean() < min_cover:
+        if v.size < 5 or np.count_nonzero(ok) / v.size < min_cover:
             continue
         tt = (t[sel][ok] - s0).astype(np.float64)
-        grid = np.linspace(0.0, float(d), n_points)
+        # np.linspace(0, d, n_points)'s arithmetic without its per-call overhead
+        grid = steps * (np.float64(float(d)) / (n_points - 1)) + 0.0
+        grid[-1] = float(d)
         cycles.append(np.interp(grid, tt, v[ok]))
     return np.asarray(cycles).reshape(-1, n_points)
 

@@ -1,8 +1,9 @@
-"""gait.frames_in: the frames of each window, by binary search on an ascending series."""
+"""gait.frames_in: the frames of each window, by binary search on an ascending series; the stride
+loops that use it (knee_rom_per_cycle, stride_cycles) give what their per-stride masks gave."""
 
 import numpy as np
 
-from kinlog.metrics.gait import frames_in, knee_rom_per_cycle
+from kinlog.metrics.gait import frames_in, knee_rom_per_cycle, stride_cycles
 
 
 def test_windows_half_open_and_closed():
@@ -36,3 +37,35 @@ def test_knee_rom_of_a_known_triangle_wave():
     angle = 10.0 + 40.0 * np.minimum(phase, 1.0 - phase) / 0.5  # 10..50 deg per 1 s stride
     strikes = np.array([0, 1_000_000_000, 2_000_000_000], dtype=np.int64)
     np.testing.assert_allclose(knee_rom_per_cycle(t, angle, strikes), [40.0, 40.0])
+
+
+def reference_stride_cycles(t, x, st, n_points=101, min_cover=0.8):
+    """stride_cycles as it was: a mask and np.linspace per stride."""
+    dur = np.diff(st)
+    med = np.median(dur)
+    cycles = []
+    for s0, s1, d in zip(st[:-1], st[1:], dur, strict=True):
+        if d > 1.6 * med:
+            continue
+        sel = (t >= s0) & (t <= s1)
+        v = x[sel]
+        ok = np.isfinite(v)
+        if sel.sum() < 5 or ok.mean() < min_cover:
+            continue
+        tt = (t[sel][ok] - s0).astype(np.float64)
+        cycles.append(np.interp(np.linspace(0.0, float(d), n_points), tt, v[ok]))
+    return np.asarray(cycles).reshape(-1, n_points)
+
+
+def test_stride_cycles_as_the_per_stride_masks_and_linspace_gave():
+    rng = np.random.default_rng(8)
+    t = np.cumsum(rng.integers(30_000_000, 36_000_000, 900)).astype(np.int64)
+    x = np.sin(2 * np.pi * t / 1.07e9) + rng.normal(0.0, 0.05, t.size)
+    x[rng.random(t.size) < 0.1] = np.nan
+    x[300:330] = np.nan  # a stride with too few values
+    st = np.sort(rng.choice(t, 26, replace=False))
+    st = np.r_[st, st[-1] + 4_000_000_000]  # and one far too long
+    got = stride_cycles(t, x, st)
+    want = reference_stride_cycles(t, x, st)
+    assert got.shape[0] >= 10
+    assert got.tobytes() == want.tobytes()
