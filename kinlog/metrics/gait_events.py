@@ -24,7 +24,7 @@ event times:
 - ``knee_flexion_range_deg`` / ``knee_flexion_peak_deg``: max - min and max of the knee
   flexion of ``s`` (clinical convention, ``gait.knee_flexion``) over the stride's frames (NaN
   when fewer than ``MIN_COVER`` of them have a value), after a zero-phase low-pass at
-  ``gait.KNEE_CUTOFF_HZ`` (6 Hz) of each run of valid frames (``filtered_knee_flexion``), as a
+  ``lowpass.KNEE_CUTOFF_HZ`` (6 Hz) of each run of valid frames (``filtered_knee_flexion``), as a
   gait lab filters its trajectories (Winter 2009): the max - min of a noisy angle is widened
   by its noise (2 mm white marker noise at 100 Hz: ~1.2 deg), a bias and not motion.
 
@@ -199,7 +199,7 @@ def filtered_knee_flexion(t_ns: np.ndarray, positions: np.ndarray, js: JointSet,
                           axes: BodyAxes | None = None, cutoff_hz: float = KNEE_CUTOFF_HZ,
                           notes: list[str] | None = None) -> np.ndarray:
     """Knee flexion (``gait.knee_flexion``, deg, float64 (n_frames,)) low-passed run by run
-    (``gait.lowpass_runs``: zero-phase Butterworth at ``cutoff_hz``, gaps kept); what could
+    (``lowpass.lowpass_runs``: zero-phase Butterworth at ``cutoff_hz``, gaps kept); what could
     not be filtered is appended to ``notes``. positions (n_frames, n_joints, 3) m, NaN = missing."""
     lp = lowpass_runs(t_ns, knee_flexion(positions, js, side, axes=axes), cutoff_hz)
     if notes is not None and lp.dropped:

@@ -1,4 +1,4 @@
-"""Lean equivalents of the scipy calls ``gait.lowpass_runs`` makes once per run of a series.
+"""Lean equivalents of the scipy calls ``lowpass.lowpass_runs`` makes once per run of a series.
 
 A series with gaps has tens of runs, most of them under a second, so scipy's per-call checks
 (``butter``'s pole-zero pairing, ``CubicSpline``'s input preparation, ``sosfiltfilt``'s

@@ -1,9 +1,9 @@
-"""gait.lowpass_runs: the zero-phase low-pass of the knee flexion, run by run, gaps kept."""
+"""lowpass.lowpass_runs: the zero-phase low-pass of the knee flexion, run by run, gaps kept."""
 
 import numpy as np
 import pytest
 
-from kinlog.metrics.gait import lowpass_runs
+from kinlog.metrics.lowpass import lowpass_runs
 
 FS = 100.0
 

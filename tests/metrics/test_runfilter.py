@@ -7,7 +7,7 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import butter, sosfilt_zi, sosfiltfilt
 
 from kinlog.metrics import runfilter
-from kinlog.metrics.gait import FILTER_RATE_HZ, frame_interval_s, lowpass_runs
+from kinlog.metrics.lowpass import FILTER_RATE_HZ, frame_interval_s, lowpass_runs
 
 
 def reference_lowpass_runs(t_ns, x, cutoff_hz=6.0, run_gap_s=0.1):
