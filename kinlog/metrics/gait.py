@@ -43,23 +43,26 @@ Pure numpy (+ scipy.signal): no I/O.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.signal import butter, filtfilt, find_peaks, sosfiltfilt
+from scipy.signal import butter, filtfilt, find_peaks
 
 from kinlog.joints import JointSet, role
+from kinlog.metrics.lowpass import (  # noqa: F401 - the low-pass lives there; its names stay importable here
+    FILTER_RATE_HZ,
+    KNEE_CUTOFF_HZ,
+    RUN_GAP_S,
+    Lowpassed,
+    frame_interval_s,
+    lowpass_runs,
+)
 
 STRIDE_MIN_S = 0.5
 STRIDE_MAX_S = 2.5
 EVENT_CUTOFF_HZ = 6.0
-# low-pass cut-off of the knee flexion for per-stride ranges, peaks and curves (Winter 2009)
-KNEE_CUTOFF_HZ = 6.0
-# a run of valid samples ends at an interval longer than this (a dropped frame or more)
-RUN_GAP_S = 0.1
-# every run is filtered on a grid of at least this rate: the same response at any frame rate
-FILTER_RATE_HZ = 200.0
 
 
 def _side_roles(side: str) -> tuple[str, str, str, str]:
@@ -110,63 +113,6 @@ def knee_flexion(positions: np.ndarray, js: JointSet, side: str = "left", valid:
     h, k, a, _ = (role(js, r) for r in _side_roles(side))
     turn = np.cross(pos[:, k] - pos[:, h], pos[:, a] - pos[:, k]) @ axes.lateral
     return np.where(turn < 0, -flex, flex)
-
-
-@dataclass(frozen=True)
-class Lowpassed:
-    """A low-passed series: ``values`` float64 (n,) (NaN where the input was, and where a run
-    was too short to filter); ``dropped`` the number of input values left out (too short runs);
-    ``filtered`` False when the rate is too low for the cut-off (values then unfiltered)."""
-
-    values: np.ndarray
-    dropped: int
-    filtered: bool
-
-
-def lowpass_runs(t_ns: np.ndarray, x: np.ndarray, cutoff_hz: float = KNEE_CUTOFF_HZ,
-                 run_gap_s: float = RUN_GAP_S) -> Lowpassed:
-    """Zero-phase low-pass of a series with gaps, each contiguous run of values on its own.
-
-    t_ns int64 (n,) ascending; x float64 (n,), NaN = missing. A run is a maximal stretch of
-    finite values with no interval over ``run_gap_s`` (s) between them; gaps are never filled
-    or bridged. Each run is interpolated (cubic spline) onto a uniform grid of at least
-    ``FILTER_RATE_HZ`` (its own rate if higher), filtered there by a 2nd-order Butterworth at
-    ``cutoff_hz`` forwards and backwards (``scipy.signal.sosfiltfilt``: zero phase, 4th-order
-    response; Winter 2009, 6 Hz for gait kinematics) and read back at its own times (cubic
-    spline). The common grid gives a 30 Hz and a 100 Hz series the same response: filtered at
-    their own rates, the bilinear transform's frequency warping cuts a 30 Hz series' 6-15 Hz
-    content several times harder (a stride's knee range 0.4 deg below the same motion at
-    100 Hz). A run shorter than one period of the cut-off or of fewer than 4 samples, or
-    sampled at no more than 2.5 x the cut-off, cannot be filtered honestly: its values become
-    NaN (counted in ``dropped``). ``cutoff_hz <= 0`` returns ``x`` unchanged; a series whose
-    median rate is not above 2.5 x the cut-off is returned unfiltered with ``filtered`` False.
-    """
-    t = np.asarray(t_ns, dtype=np.int64)
-    x = np.asarray(x, dtype=np.float64)
-    dt = frame_interval_s(t)
-    if cutoff_hz <= 0:
-        return Lowpassed(x.copy(), 0, True)
-    if not (np.isfinite(dt) and 1.0 / dt > 2.5 * cutoff_hz):
-        return Lowpassed(x.copy(), 0, False)
-    out = np.full(x.shape, np.nan)
-    ok = np.flatnonzero(np.isfinite(x))
-    if ok.size == 0:
-        return Lowpassed(out, 0, True)
-    cut = np.flatnonzero((np.diff(ok) > 1) | (np.diff(t[ok]) > run_gap_s * 1e9)) + 1
-    dropped = 0
-    for run in np.split(ok, cut):
-        run = run[np.r_[True, np.diff(t[run]) > 0]]  # a repeated time stamp: its first value
-        tr = (t[run] - t[run[0]]) / 1e9
-        if run.size < 4 or tr[-1] < 1.0 / cutoff_hz or np.median(np.diff(tr)) * 2.5 * cutoff_hz >= 1.0:
-            dropped += int(run.size)
-            continue
-        step = min(float(np.median(np.diff(tr))), 1.0 / FILTER_RATE_HZ)
-        m = int(np.ceil(tr[-1] / step)) + 1
-        grid = np.linspace(0.0, tr[-1], m)
-        sos = butter(2, cutoff_hz * 2.0 * (grid[1] - grid[0]), output="sos")
-        y = sosfiltfilt(sos, CubicSpline(tr, x[run])(grid))
-        out[run] = CubicSpline(grid, y)(tr)
-    return Lowpassed(out, dropped, True)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -248,14 +194,18 @@ def step_width(positions: np.ndarray, js: JointSet, valid: np.ndarray | None = N
 # --- uniform resampling and autocorrelation ------------------------------------------------
 
 
-def frame_interval_s(t_ns: np.ndarray) -> float:
-    """Median frame interval in seconds (NaN for fewer than two frames)."""
+def frames_in(t_ns: np.ndarray, bounds: np.ndarray, closed: bool = False) -> list[slice] | list[np.ndarray]:
+    """The frames of ``t_ns`` (int64 (n,)) in each window [bounds[i], bounds[i + 1]) (``closed``:
+    [bounds[i], bounds[i + 1]]), bounds int64 (m,) ns: slices when ``t_ns`` is ascending (a
+    binary search, not a pass over the series per window), else boolean masks; either selects
+    the same frames in the same order."""
     t = np.asarray(t_ns, dtype=np.int64)
-    if t.size < 2:
-        return float("nan")
-    d = np.diff(t)
-    d = d[d > 0]
-    return float(np.median(d)) / 1e9 if d.size else float("nan")
+    b = np.asarray(bounds, dtype=np.int64)
+    if t.size < 2 or bool(np.all(t[1:] >= t[:-1])):
+        lo = np.searchsorted(t, b[:-1], side="left")
+        hi = np.searchsorted(t, b[1:], side="right" if closed else "left")
+        return [slice(int(i), max(int(i), int(j))) for i, j in zip(lo, hi, strict=True)]
+    return [(t >= s0) & ((t <= s1) if closed else (t < s1)) for s0, s1 in zip(b[:-1], b[1:], strict=True)]
 
 
 def resample_uniform(t_ns: np.ndarray, x: np.ndarray, max_gap_s: float = 0.25) -> tuple[np.ndarray, np.ndarray, float]:
@@ -284,23 +234,25 @@ def resample_uniform(t_ns: np.ndarray, x: np.ndarray, max_gap_s: float = 0.25) -
     return grid, out, dt
 
 
-def autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
+def autocorrelation(x: np.ndarray, max_lag: int, min_lag: int = 0) -> np.ndarray:
     """Normalised autocorrelation r(k), k = 0..max_lag, of a series with NaN gaps.
 
     r(k) = sum a_t a_{t+k} / sqrt(sum a_t^2 * sum a_{t+k}^2) over the pairs where both have a
-    value, a = x - mean(x). float64 (max_lag + 1,); NaN where fewer than 3 pairs.
+    value, a = x - mean(x). float64 (max_lag + 1,); NaN where fewer than 3 pairs, and below
+    ``min_lag`` (not computed).
     """
     x = np.asarray(x, dtype=np.float64)
     ok = np.isfinite(x)
     out = np.full(max_lag + 1, np.nan)
-    if ok.sum() < 3:
+    if np.count_nonzero(ok) < 3:
         return out
     a = np.where(ok, x - x[ok].mean(), 0.0)
-    for k in range(min(max_lag, len(x) - 1) + 1):
-        both = ok[: len(x) - k] & ok[k:]
-        if both.sum() < 3:
+    n = len(x)
+    for k in range(max(min_lag, 0), min(max_lag, n - 1) + 1):
+        both = ok[: n - k] & ok[k:]
+        if np.count_nonzero(both) < 3:
             continue
-        u, v = a[: len(x) - k][both], a[k:][both]
+        u, v = a[: n - k][both], a[k:][both]
         den = np.sqrt((u @ u) * (v @ v))
         out[k] = (u @ v) / den if den > 0 else np.nan
     return out
@@ -315,8 +267,8 @@ def dominant_period(x: np.ndarray, dt: float, lo_s: float = STRIDE_MIN_S,
     if not np.isfinite(dt) or dt <= 0:
         return float("nan"), float("nan")
     hi = int(np.ceil(hi_s / dt))
-    r = autocorrelation(x, hi + 1)
     lo = max(1, int(np.floor(lo_s / dt)))
+    r = autocorrelation(x, hi + 1, min_lag=lo - 1)  # the lags the peak search reads
     best_k, best = -1, -np.inf
     for k in range(lo, min(hi, len(r) - 2) + 1):
         if np.isfinite(r[k]) and r[k] >= r[k - 1] and r[k] >= r[k + 1] and r[k] > best:
@@ -379,19 +331,17 @@ def foot_extrema(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, side: st
     if not axes.ok:
         return np.zeros(0, dtype=np.int64)
     foot = role(js, _side_roles(side)[3])
-    s = sign * ((pos[:, foot] - pos[:, role(js, "pelvis")]) @ axes.forward)
-    grid, x, dt = resample_uniform(t_ns, s)
+    s = (pos[:, foot] - pos[:, role(js, "pelvis")]) @ axes.forward
+    # the minima's signal is the maxima's negated, exactly: its resampling, autocorrelation and
+    # (linear) filter come out negated bit for bit, so both share one computation
+    sig = _shared_foot_signal(t_ns, s, cutoff_hz) if sign in (1.0, -1.0) else _foot_signal(t_ns, sign * s, cutoff_hz)
+    if sig is None:
+        return np.zeros(0, dtype=np.int64)
+    grid, x, dt, period, filled = sig
+    if sign == -1.0:
+        x, filled = -x, -filled
     ok = np.isfinite(x)
-    if ok.sum() < 5:
-        return np.zeros(0, dtype=np.int64)
-    period, _ = dominant_period(x, dt)
-    if not np.isfinite(period):
-        return np.zeros(0, dtype=np.int64)
     lo_v, hi_v = np.percentile(x[ok], [5, 95])
-    filled = np.interp(np.arange(len(x)), np.flatnonzero(ok), x[ok])
-    if cutoff_hz > 0 and 1.0 / dt > 2.5 * cutoff_hz and len(filled) > 15:
-        b_f, a_f = butter(2, cutoff_hz * 2.0 * dt)
-        filled = filtfilt(b_f, a_f, filled)
     peaks, _ = find_peaks(filled, distance=max(1, int(0.4 * period / dt)), prominence=0.25 * (hi_v - lo_v))
     peaks = peaks[ok[peaks]]
     # parabolic refinement
@@ -405,6 +355,49 @@ def foot_extrema(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, side: st
             d = np.where(np.isfinite(den) & (den < 0), 0.5 * (a - c) / den, 0.0)
         shift[inner] = np.clip(np.nan_to_num(d), -0.5, 0.5)
     return grid[peaks] + np.rint(shift * dt * 1e9).astype(np.int64)
+
+
+FootSignal = tuple[np.ndarray, np.ndarray, float, float, np.ndarray]
+# the last few foot signals (content digest -> FootSignal): the heel strikes and toe offs of a
+# foot are asked for one after the other (gait(), then the stride table's toe offs)
+_FOOT_SIGNALS: dict[bytes, FootSignal | None] = {}
+_FOOT_SIGNALS_KEPT = 4
+
+
+def _foot_signal(t_ns: np.ndarray, s: np.ndarray, cutoff_hz: float) -> FootSignal | None:
+    """(grid int64 (m,) ns, resampled float64 (m,), dt s, dominant period s, gap-bridged and
+    low-passed float64 (m,)) of ``foot_extrema``'s signal ``s`` (n,); None when undetermined."""
+    grid, x, dt = resample_uniform(t_ns, s)
+    ok = np.isfinite(x)
+    if ok.sum() < 5:
+        return None
+    period, _ = dominant_period(x, dt)
+    if not np.isfinite(period):
+        return None
+    filled = np.interp(np.arange(len(x)), np.flatnonzero(ok), x[ok])
+    if cutoff_hz > 0 and 1.0 / dt > 2.5 * cutoff_hz and len(filled) > 15:
+        b_f, a_f = _butter_ba(cutoff_hz * 2.0 * dt)
+        filled = filtfilt(b_f, a_f, filled)
+    return grid, x, dt, period, filled
+
+
+def _shared_foot_signal(t_ns: np.ndarray, s: np.ndarray, cutoff_hz: float) -> FootSignal | None:
+    """``_foot_signal`` of (t_ns, s), kept for the next call with the same content (the
+    returned arrays are shared: not to be modified)."""
+    t = np.ascontiguousarray(t_ns, dtype=np.int64)
+    s = np.ascontiguousarray(s, dtype=np.float64)
+    key = hashlib.blake2b(t.tobytes() + s.tobytes() + repr(float(cutoff_hz)).encode(), digest_size=20).digest()
+    if key not in _FOOT_SIGNALS:
+        while len(_FOOT_SIGNALS) >= _FOOT_SIGNALS_KEPT:
+            _FOOT_SIGNALS.pop(next(iter(_FOOT_SIGNALS)))
+        _FOOT_SIGNALS[key] = _foot_signal(t, s, cutoff_hz)
+    return _FOOT_SIGNALS[key]
+
+
+@lru_cache(maxsize=64)
+def _butter_ba(wn: float) -> tuple[np.ndarray, np.ndarray]:
+    """``butter(2, wn)`` (b, a), designed once per cut-off (a sensor's series share one rate)."""
+    return butter(2, wn)
 
 
 def _intervals_s(strikes: list[np.ndarray]) -> np.ndarray:
@@ -435,11 +428,10 @@ def knee_rom_per_cycle(t_ns: np.ndarray, angle: np.ndarray, strikes: np.ndarray,
     t = np.asarray(t_ns, dtype=np.int64)
     a = np.asarray(angle, dtype=np.float64)
     out = []
-    for s0, s1 in zip(strikes[:-1], strikes[1:], strict=True):
-        sel = (t >= s0) & (t < s1)
-        if sel.sum() < 3:
-            continue
+    for sel in frames_in(t, strikes):
         v = a[sel]
+        if v.size < 3:
+            continue
         if np.isfinite(v).mean() < min_cover:
             continue
         out.append(np.nanmax(v) - np.nanmin(v))
@@ -480,16 +472,18 @@ def stride_cycles(t_ns: np.ndarray, x: np.ndarray, strikes: np.ndarray, n_points
     dur = np.diff(st)
     med = np.median(dur)
     cycles = []
-    for s0, s1, d in zip(st[:-1], st[1:], dur, strict=True):
+    steps = np.arange(n_points, dtype=np.float64)
+    for s0, d, sel in zip(st[:-1], dur, frames_in(t, st, closed=True), strict=True):
         if d > 1.6 * med or (starts is not None and not starts[0] <= s0 < starts[1]):
             continue
-        sel = (t >= s0) & (t <= s1)
         v = x[sel]
         ok = np.isfinite(v)
-        if sel.sum() < 5 or ok.mean() < min_cover:
+        if v.size < 5 or np.count_nonzero(ok) / v.size < min_cover:
             continue
         tt = (t[sel][ok] - s0).astype(np.float64)
-        grid = np.linspace(0.0, float(d), n_points)
+        # np.linspace(0, d, n_points)'s arithmetic without its per-call overhead
+        grid = steps * (np.float64(float(d)) / (n_points - 1)) + 0.0
+        grid[-1] = float(d)
         cycles.append(np.interp(grid, tt, v[ok]))
     return np.asarray(cycles).reshape(-1, n_points)
 

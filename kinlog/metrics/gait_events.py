@@ -24,7 +24,7 @@ event times:
 - ``knee_flexion_range_deg`` / ``knee_flexion_peak_deg``: max - min and max of the knee
   flexion of ``s`` (clinical convention, ``gait.knee_flexion``) over the stride's frames (NaN
   when fewer than ``MIN_COVER`` of them have a value), after a zero-phase low-pass at
-  ``gait.KNEE_CUTOFF_HZ`` (6 Hz) of each run of valid frames (``filtered_knee_flexion``), as a
+  ``lowpass.KNEE_CUTOFF_HZ`` (6 Hz) of each run of valid frames (``filtered_knee_flexion``), as a
   gait lab filters its trajectories (Winter 2009): the max - min of a noisy angle is widened
   by its noise (2 mm white marker noise at 100 Hz: ~1.2 deg), a bias and not motion.
 
@@ -48,6 +48,7 @@ from kinlog.metrics.gait import (
     STRIDE_MIN_S,
     BodyAxes,
     body_axes,
+    frames_in,
     heel_strikes,
     knee_flexion,
     lowpass_runs,
@@ -160,6 +161,7 @@ def stride_table(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, valid: n
         to = ev.toe_off_ns[s]
         at = positions_at(t, feet[s], hs)
         at_o = positions_at(t, feet[o], hs)
+        frames = frames_in(t, hs)
         for i in range(len(hs) - 1):
             a, b = int(hs[i]), int(hs[i + 1])
             d = (b - a) / 1e9
@@ -174,7 +176,7 @@ def stride_table(t_ns: np.ndarray, positions: np.ndarray, js: JointSet, valid: n
                 step_t = np.nan
             inside = to[(to > a) & (to < b)]
             stance = 100.0 * (int(inside[0]) - a) / (b - a) if inside.size else np.nan
-            k = flex[s][(t >= a) & (t < b)]
+            k = flex[s][frames[i]]
             ok = np.isfinite(k)
             rng_k, peak = ((float(k[ok].max() - k[ok].min()), float(k[ok].max()))
                            if k.size >= 3 and ok.mean() >= MIN_COVER else (np.nan, np.nan))
@@ -197,7 +199,7 @@ def filtered_knee_flexion(t_ns: np.ndarray, positions: np.ndarray, js: JointSet,
                           axes: BodyAxes | None = None, cutoff_hz: float = KNEE_CUTOFF_HZ,
                           notes: list[str] | None = None) -> np.ndarray:
     """Knee flexion (``gait.knee_flexion``, deg, float64 (n_frames,)) low-passed run by run
-    (``gait.lowpass_runs``: zero-phase Butterworth at ``cutoff_hz``, gaps kept); what could
+    (``lowpass.lowpass_runs``: zero-phase Butterworth at ``cutoff_hz``, gaps kept); what could
     not be filtered is appended to ``notes``. positions (n_frames, n_joints, 3) m, NaN = missing."""
     lp = lowpass_runs(t_ns, knee_flexion(positions, js, side, axes=axes), cutoff_hz)
     if notes is not None and lp.dropped:
