@@ -107,32 +107,65 @@ def awf_paper_variances(x: np.ndarray, valid: np.ndarray, floor: float, *, state
     Returns:
         (variances (f, s, j), NaN where undefined; floored below ``floor`` (counted)).
     """
+    sums = awf_paper_sums(x, valid, state.get("sums") if state is not None else None)
+    if state is not None and x.shape[0]:
+        state["sums"] = [c[-1].copy() for c in sums]
+    return awf_paper_from_sums(sums, valid, floor, count)
+
+
+def awf_paper_sums(x: np.ndarray, valid: np.ndarray, prev: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """The running sums of eqs. 17-18 at every frame: [m (f, s, j), R_ii sum (f, s, j),
+    l (f, n_pairs, j), R_ij sum (f, n_pairs, j)], pairs as :func:`pairs`. ``prev``: the four
+    sums at the frame before ``x[0]`` (None: the session start).
+
+    Each entry is the sequential sum of its own terms, so the sums of a subset of the sensors
+    are the entries of those sensors and of their pairs (what the leave-one-out uses)."""
     f, s, j, _ = x.shape
     xz = np.where(valid[..., None], x, 0.0)
     a, b = pairs(s)
-    both = valid[:, a] & valid[:, b]
-    terms = (valid.astype(np.float64), np.sum(xz * xz, axis=-1), both.astype(np.float64),
-             np.sum(xz[:, a] * xz[:, b], axis=-1))
-    prev = state.get("sums") if state is not None else None
-    if prev is None:
-        sums = [np.cumsum(t, axis=0) for t in terms]
-    else:  # the previous chunk's last sums as the first addend: the same sequential additions
-        sums = [np.cumsum(np.concatenate([p0[None], t]), axis=0)[1:] for t, p0 in zip(terms, prev, strict=True)]
-    if state is not None and f:
-        state["sums"] = [c[-1].copy() for c in sums]
+    k = a.size
+    # the terms side by side (one running sum for all); dot products as three strided
+    # products and adds: the same floats as np.sum over the length-3 axis, far faster
+    terms = np.empty((f, 2 * s + 2 * k, j))
+    terms[:, :s] = valid
+    np.multiply(xz[..., 0], xz[..., 0], out=terms[:, s:2 * s])
+    terms[:, s:2 * s] += xz[..., 1] * xz[..., 1]
+    terms[:, s:2 * s] += xz[..., 2] * xz[..., 2]
+    np.logical_and(valid[:, a], valid[:, b], out=terms[:, 2 * s:2 * s + k], casting="unsafe")
+    xt = np.moveaxis(xz, -1, 0)  # (3, f, s, j) view
+    rij = terms[:, 2 * s + k:]
+    np.multiply(xt[0][:, a], xt[0][:, b], out=rij)
+    rij += xt[1][:, a] * xt[1][:, b]
+    rij += xt[2][:, a] * xt[2][:, b]
+    csum = np.empty_like(terms)
+    if f:  # row by row: the sequential additions of np.cumsum, faster on this layout
+        if prev is None:
+            csum[0] = terms[0]
+        else:
+            np.add(np.concatenate(prev, axis=0), terms[0], out=csum[0])
+        for t in range(1, f):
+            np.add(csum[t - 1], terms[t], out=csum[t])
+    return [csum[:, :s], csum[:, s:2 * s], csum[:, 2 * s:2 * s + k], csum[:, 2 * s + k:]]
+
+
+def awf_paper_from_sums(sums: list[np.ndarray], valid: np.ndarray, floor: float, count: slice = slice(None)
+                        ) -> tuple[np.ndarray, int]:
+    """:func:`awf_paper_variances` from the running sums of :func:`awf_paper_sums` (of the
+    sensors of ``valid`` (f, s, j) and their pairs, in :func:`pairs` order)."""
     m, rii, l, rij = sums  # noqa: E741 (the paper's l)
+    s = m.shape[1]
     with np.errstate(invalid="ignore", divide="ignore"):
         rii = rii / m
         rij = rij / l  # (f, pairs, j), NaN/inf-free where l > 0
     defined = l > 0
-    rsum = np.zeros((f, s, j))
-    rcnt = np.zeros((f, s, j))
     rz = np.where(defined, rij, 0.0)
-    for p in range(a.size):
-        rsum[:, a[p]] += rz[:, p]
-        rsum[:, b[p]] += rz[:, p]
-        rcnt[:, a[p]] += defined[:, p]
-        rcnt[:, b[p]] += defined[:, p]
+    # each sensor's partners in pair order (the order the loop over pairs adds them in)
+    sp = sensor_pairs(s) if s > 1 else np.zeros((s, 0), np.intp)
+    rsum = np.zeros((m.shape[0], s, m.shape[2]))
+    rcnt = np.zeros(rsum.shape)
+    for q in range(sp.shape[1]):
+        rsum += rz[:, sp[:, q]]
+        rcnt += defined[:, sp[:, q]]
     with np.errstate(invalid="ignore", divide="ignore"):
         var = rii - rsum / rcnt
     var[(m == 0) | (rcnt == 0)] = np.nan
