@@ -16,6 +16,7 @@ from kinlog.stages.fuse.carry import Carry
 from kinlog.stages.fuse.consensus import cross_view_check
 from kinlog.stages.fuse.params import CvSmootherParams, FuseParams
 from kinlog.stages.fuse.smoother import CvSetup
+from kinlog.stages.fuse.subset import Subset
 from kinlog.types import FusionWeights, Reason, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
@@ -49,7 +50,9 @@ class FuseResult:
 class Stacked:
     """The aligned inputs as one array set (see :mod:`methods` for the shapes). ``carry``: set
     when the arrays are one time chunk of a session (:class:`~kinlog.stages.fuse.carry.Carry`:
-    where they start, which frames are the chunk's own, the state the methods carry on)."""
+    where they start, which frames are the chunk's own, the state the methods carry on).
+    ``subset``: set when the arrays are some of the sensors of a bigger stack (the leave-one-out;
+    :class:`~kinlog.stages.fuse.subset.Subset`)."""
 
     sensors: tuple[str, ...]
     t_ns: np.ndarray
@@ -59,10 +62,18 @@ class Stacked:
     frame: str
     joint_set: JointSet
     carry: Carry | None = None
+    subset: Subset | None = None
 
     def rows(self, r: slice) -> Stacked:
         """The frames ``r`` (views), without a carry."""
-        return replace(self, t_ns=self.t_ns[r], x=self.x[r], valid=self.valid[r], state=self.state[r], carry=None)
+        return replace(self, t_ns=self.t_ns[r], x=self.x[r], valid=self.valid[r], state=self.state[r], carry=None,
+                       subset=None)
+
+    def take(self, keep: np.ndarray, subset: Subset, joint_set: JointSet) -> Stacked:
+        """The sensors ``keep`` (intp, ascending) as :func:`stack` of those sensors alone gives them
+        (``joint_set``: the first one's), with ``subset`` (whose ``full`` is this stack)."""
+        return Stacked(tuple(self.sensors[i] for i in keep), self.t_ns.copy(), self.x[:, keep], self.valid[:, keep],
+                       self.state[:, keep], self.frame, joint_set, subset=subset)
 
 
 def stack(aligned: dict[str, Skeletons]) -> Stacked:
@@ -120,9 +131,10 @@ def fused_state(state: np.ndarray, w: np.ndarray, ambiguous: np.ndarray) -> np.n
     return np.where(any_c, out, TrackingState.NOT_TRACKED).astype(np.uint8)
 
 
-def fuse_stacked(st: Stacked, p: FuseParams, *, centered: bool | None = None) -> FuseResult:
+def fuse_stacked(st: Stacked, p: FuseParams, *, centered: bool | None = None, summary: bool = True) -> FuseResult:
     """:func:`fuse` on already stacked arrays (used by the leave-one-out, the benchmarks and the
-    time chunks: with ``st.carry`` the result holds the chunk's core frames only)."""
+    time chunks: with ``st.carry`` the result holds the chunk's core frames only). ``summary``
+    False: ``FuseResult.summary`` is empty (the leave-one-out reads only the fused joints)."""
     f, s, j = st.valid.shape
     method = registry.get(p.method)
     if method.uses_consensus(p):
@@ -147,9 +159,9 @@ def fuse_stacked(st: Stacked, p: FuseParams, *, centered: bool | None = None) ->
         body_id=np.zeros(f, np.uint64), frame=st.frame, joint_set=st.joint_set,
     )
     weights = FusionWeights(sensors=st.sensors, t_ns=st.t_ns.copy(), weights=w, variances=var)
-    summary = make_summary(st, p, ok, w, rejected, ambiguous, n_floored)
+    info = make_summary(st, p, ok, w, rejected, ambiguous, n_floored) if summary else {}
     return FuseResult(fused=sk, weights=weights, n_sensors=n, method=p.method, cross_view=rejected,
-                      summary=summary)
+                      summary=info)
 
 
 def make_summary(st: Stacked, p: FuseParams, ok: np.ndarray, w: np.ndarray, rejected: np.ndarray,

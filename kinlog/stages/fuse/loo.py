@@ -6,6 +6,8 @@ from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from kinlog.errors import StageError
 from kinlog.stages.chunks import Chunk
 from kinlog.stages.fuse import registry
@@ -13,6 +15,7 @@ from kinlog.stages.fuse.carry import Carry
 from kinlog.stages.fuse.chunked import Reader, read_chunks
 from kinlog.stages.fuse.core import fuse, fuse_stacked, stack
 from kinlog.stages.fuse.params import FuseParams
+from kinlog.stages.fuse.subset import Subset
 from kinlog.types import Skeletons
 
 
@@ -38,11 +41,22 @@ def fuse_leave_one_out(aligned: dict[str, Skeletons], params: FuseParams) -> dic
         msg = f"fuse_leave_one_out needs at least two sensors, got {len(aligned)}"
         raise StageError(msg)
     method = registry.get(params.method)
+    try:
+        full = stack(aligned)
+    except StageError:  # some sensor off the others' timeline: each fusion says which, as before
+        full = None
+    names = tuple(aligned)
+    cache: dict[str, Any] = {}  # the methods' full-stack terms, shared by the fusions
     out: dict[str, Skeletons] = {}
-    for s in aligned:
+    for i, s in enumerate(names):
         rest = {k: v for k, v in aligned.items() if k != s}
         p = method.leave_one_out(params, s, tuple(rest), aligned[s].frame)
-        out[s] = fuse(rest, p).fused
+        if full is None:
+            out[s] = fuse(rest, p).fused
+            continue
+        keep = np.array([k for k in range(len(names)) if k != i], dtype=np.intp)
+        sub = full.take(keep, Subset(full, keep, cache), aligned[names[keep[0]]].joint_set)
+        out[s] = fuse_stacked(sub, p, summary=False).fused
     return out
 
 

@@ -62,7 +62,16 @@ class AwfPaper(WeightedMethod):
 
     def estimate(self, st: Stacked, valid: np.ndarray, p: FuseParams, centered: bool | None
                  ) -> tuple[np.ndarray, np.ndarray, int]:
-        if st.carry is None:
+        if st.carry is None and st.subset is not None and not self.uses_consensus(p):
+            # a leave-one-out: the running sums of all sensors once, this subset's entries
+            sub = st.subset
+            sums = sub.cache.get("awf-paper")
+            if sums is None:
+                sums = sub.cache["awf-paper"] = m.awf_paper_sums(sub.full.x, sub.full.valid)
+            pk = sub.pair_index()
+            mine = [sums[0][:, sub.keep], sums[1][:, sub.keep], sums[2][:, pk], sums[3][:, pk]]
+            var, nf = m.awf_paper_from_sums(mine, valid, p.var_floor_m2)
+        elif st.carry is None:
             var, nf = m.awf_paper_variances(st.x, valid, p.var_floor_m2)
         else:  # a time chunk: the running sums go on from the previous chunk's
             state = dict(st.carry.prev.get("awf-paper", {}))
