@@ -20,6 +20,7 @@ from kinlog.errors import KinlogError
 from kinlog.types import Skeletons, TrackingState
 
 FuseFn = Callable[[dict[str, Skeletons]], Skeletons]
+LooFn = Callable[[dict[str, Skeletons]], Mapping[str, Skeletons]]
 
 
 @dataclass
@@ -39,7 +40,13 @@ class LooResult:
 
 def held_out_mask(sk: Skeletons) -> np.ndarray:
     """bool (n_frames, n_joints): the held-out sensor's joints that count (tracked, kept, finite)."""
-    return sk.valid & (sk.state == TrackingState.TRACKED) & np.isfinite(sk.positions).all(axis=2)
+    return sk.valid & (sk.state == TrackingState.TRACKED) & _finite(sk.positions)
+
+
+def _finite(pos: np.ndarray) -> np.ndarray:
+    """bool (n_frames, n_joints): all three coordinates finite (``isfinite(pos).all(axis=2)``,
+    per axis: a reduction over the length-3 axis is several times slower)."""
+    return np.isfinite(pos[..., 0]) & np.isfinite(pos[..., 1]) & np.isfinite(pos[..., 2])
 
 
 def loo_distance(fused: Skeletons, held_out: Skeletons) -> tuple[float, int]:
@@ -51,15 +58,18 @@ def loo_distance(fused: Skeletons, held_out: Skeletons) -> tuple[float, int]:
         msg = (f"fused {fused.positions.shape} and held-out {held_out.sensor} {held_out.positions.shape} "
                "series are not on one timeline")
         raise ValueError(msg)
-    m = held_out_mask(held_out) & fused.valid & np.isfinite(fused.positions).all(axis=2)
+    m = held_out_mask(held_out) & fused.valid & _finite(fused.positions)
     if not m.any():
         return float("nan"), 0
-    d = np.linalg.norm(fused.positions - held_out.positions, axis=2)[m]
+    # the distances of the counted joint-frames only; the squared norm as three products and
+    # adds in axis order, the floats np.linalg.norm's sum over the length-3 axis gives
+    e = fused.positions[m] - held_out.positions[m]
+    d = np.sqrt(e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1] + e[:, 2] * e[:, 2])
     return float(np.sqrt(np.mean(d**2))), int(m.sum())
 
 
 def leave_one_out(inputs: Mapping[str, Skeletons], fuse_fn: FuseFn,
-                  targets: Mapping[str, Skeletons] | None = None) -> LooResult:
+                  targets: Mapping[str, Skeletons] | None = None, fuse_without: LooFn | None = None) -> LooResult:
     """Leave-one-sensor-out error of a fusion method.
 
     Args:
@@ -68,12 +78,17 @@ def leave_one_out(inputs: Mapping[str, Skeletons], fuse_fn: FuseFn,
         targets: sensor -> the held-out series to compare against (default ``inputs``); the
             report passes the cleaned+aligned series here so that every method is measured
             against the same joints (those the sensor tracked and cleaning kept).
+        fuse_without: optional, sensor -> the fusion of all the others, for all sensors at once
+            (what ``fuse_fn`` gives for each subset, sharing the work: the fuse stage's
+            ``fuse_leave_one_out``); when it raises a KinlogError, ``fuse_fn`` is called per
+            sensor, so that each failing fusion gets its own reason.
 
     Returns a LooResult; needs two or more sensors (otherwise every entry has a reason).
     """
     res = LooResult()
     targets = targets if targets is not None else inputs
     names = list(inputs)
+    every = _fuse_all(inputs, fuse_without) if fuse_without is not None and len(names) > 1 else None
     for s in names:
         if s not in targets:
             res.per_sensor[s] = float("nan")
@@ -85,7 +100,7 @@ def leave_one_out(inputs: Mapping[str, Skeletons], fuse_fn: FuseFn,
             res.reasons[s] = "needs two or more sensors"
             continue
         try:
-            fused = fuse_fn(rest)
+            fused = every[s] if every is not None else fuse_fn(rest)
         except KinlogError as err:
             res.per_sensor[s] = float("nan")
             res.reasons[s] = f"fusion without {s} failed: {err}"
@@ -96,3 +111,11 @@ def leave_one_out(inputs: Mapping[str, Skeletons], fuse_fn: FuseFn,
         if n == 0:
             res.reasons[s] = f"{s} has no tracked, kept joint where the others' fusion has a value"
     return res
+
+
+def _fuse_all(inputs: Mapping[str, Skeletons], fuse_without: LooFn) -> Mapping[str, Skeletons] | None:
+    """``fuse_without(inputs)``, None when it raises a KinlogError (the caller then fuses per sensor)."""
+    try:
+        return fuse_without(dict(inputs))
+    except KinlogError:
+        return None

@@ -427,6 +427,17 @@ def _fuse_fn(method_params: Any) -> Callable[[dict[str, Skeletons]], Skeletons]:
     return run
 
 
+def _fuse_others(method_params: Any) -> Callable[[dict[str, Skeletons]], dict[str, Skeletons]]:
+    """Every leave-one-out fusion of ``_fuse_fn(method_params)`` at once (their shared work done once)."""
+
+    def run(d: dict[str, Skeletons]) -> dict[str, Skeletons]:
+        from kinlog.stages.fuse import fuse_others
+
+        return fuse_others(d, method_params)
+
+    return run
+
+
 _Settings = tuple[dict[str, Skeletons | None], dict[str, dict[str, Skeletons] | None], dict[str, Any]]
 
 
@@ -681,7 +692,7 @@ def _loo(m: str, inputs: Mapping[str, Skeletons] | None, targets: Mapping[str, S
         nulls.null(key, "fuse parameters unavailable")
         return None, {}
     try:
-        res = leave_one_out(inputs, _fuse_fn(params), targets)
+        res = leave_one_out(inputs, _fuse_fn(params), targets, fuse_without=_fuse_others(params))
     except KinlogError as err:
         nulls.null(key, f"fusion unavailable: {err}")
         return None, {}

@@ -116,6 +116,10 @@ def _loo_chunk(st: _State, m: str, inputs: dict[str, Skeletons] | None, targets:
     sums = st.loo.setdefault(m, {})
     why = st.loo_why.setdefault(m, {})
     fuse_fn = b._fuse_fn(params)
+    try:  # every fusion at once, their shared work done once; per sensor when one fails
+        every: dict[str, Skeletons] | None = b._fuse_others(params)(inputs)
+    except b.KinlogError:
+        every = None
     for s in inputs:
         acc = sums.setdefault(s, SquareSum())
         if s not in targets:
@@ -125,7 +129,8 @@ def _loo_chunk(st: _State, m: str, inputs: dict[str, Skeletons] | None, targets:
         if tgt.n_frames == 0:
             continue
         try:
-            fused = core_of(fuse_fn({k: v for k, v in inputs.items() if k != s}), chunk)
+            fused = core_of(every[s] if every is not None else fuse_fn({k: v for k, v in inputs.items() if k != s}),
+                            chunk)
         except b.KinlogError as err:
             why.setdefault(s, f"fusion without {s} failed: {err}")
             continue

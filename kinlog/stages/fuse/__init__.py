@@ -10,13 +10,13 @@ inflation and a cross-view consistency check). See docs/fuse.md.
 from typing import Any
 
 from kinlog.stages.fuse.core import FuseResult, fuse
-from kinlog.stages.fuse.loo import fuse_leave_one_out
+from kinlog.stages.fuse.loo import fuse_leave_one_out, fuse_others
 from kinlog.stages.fuse.params import FuseParams, params_from_dict
 from kinlog.stages.fuse.streaming import FusedFrame, StreamingFuser
 
 __all__ = [
     "METHODS", "FuseParams", "FuseResult", "FusedFrame", "StreamingFuser", "fuse", "fuse_leave_one_out",
-    "params_from_dict",
+    "fuse_others", "params_from_dict",
 ]
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -41,17 +41,35 @@ def fuse_leave_one_out(aligned: dict[str, Skeletons], params: FuseParams) -> dic
         msg = f"fuse_leave_one_out needs at least two sensors, got {len(aligned)}"
         raise StageError(msg)
     method = registry.get(params.method)
+    return _without_each(aligned, lambda s, rest: method.leave_one_out(params, s, rest, aligned[s].frame))
+
+
+def fuse_others(aligned: dict[str, Skeletons], params: FuseParams) -> dict[str, Skeletons]:
+    """For every sensor s, ``fuse(aligned without s, params).fused``: the same floats, the
+    work the fusions share done once (the report's leave-one-sensor-out error). Unlike
+    :func:`fuse_leave_one_out` the parameters are ``params`` for every fusion.
+
+    Raises what one of those :func:`fuse` calls raises (StageError, ParameterError, ...).
+    """
+    return _without_each(aligned, lambda s, rest: params)
+
+
+def _without_each(aligned: dict[str, Skeletons], params_of: Callable[[str, tuple[str, ...]], FuseParams]
+                  ) -> dict[str, Skeletons]:
+    """sensor s -> the fusion of the others with ``params_of(s, others)``: the sensors stacked
+    once, each fusion on its subset of the stack (as :func:`stack` of the others gives it),
+    the methods' full-stack terms computed once (:class:`Subset`)."""
     try:
         full = stack(aligned)
     except StageError:  # some sensor off the others' timeline: each fusion says which, as before
         full = None
     names = tuple(aligned)
-    cache: dict[str, Any] = {}  # the methods' full-stack terms, shared by the fusions
+    cache: dict[str, Any] = {}
     out: dict[str, Skeletons] = {}
     for i, s in enumerate(names):
         rest = {k: v for k, v in aligned.items() if k != s}
-        p = method.leave_one_out(params, s, tuple(rest), aligned[s].frame)
-        if full is None:
+        p = params_of(s, tuple(rest))
+        if full is None or not rest:
             out[s] = fuse(rest, p).fused
             continue
         keep = np.array([k for k in range(len(names)) if k != i], dtype=np.intp)
