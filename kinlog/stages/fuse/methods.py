@@ -363,19 +363,20 @@ def shrink_to_mean(var: np.ndarray, counts: np.ndarray, n_sensors: int, n0: floa
 
 def pairwise_variances(
     x: np.ndarray, valid: np.ndarray, p: PairwiseVarianceParams, floor: float, *, centered: bool | None = None,
-    start: int = 0, count: slice = slice(None),
+    start: int = 0, count: slice = slice(None), mom: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Windowed pairwise-difference variances per sensor and joint (before the state inflation).
 
     ``start``: the session index of frame 0 (a time chunk; the block updates keep the session's
-    phase); ``count``: the frames whose floored variances are counted.
+    phase); ``count``: the frames whose floored variances are counted; ``mom``: the
+    :func:`pair_moments` of ``x`` and ``valid`` when the caller has them.
 
     Returns:
         (variances (f, s, j) m^2 floored, number of valid joint-frames floored).
     """
     f, s = x.shape[:2]
     centered = p.centered if centered is None else centered
-    mom = pair_moments(x, valid)
+    mom = pair_moments(x, valid) if mom is None else mom
     if centered or p.update_every <= 1:
         csum = running_sums(mom)
         var = window_variances(window_sums(csum, p.window_frames, centered), s, p)

@@ -29,7 +29,7 @@ class Pairwise:
         """Effective variances (inflated by the tracking state when ``state_weights``), 1 / them."""
         start, count = (0, slice(None)) if st.carry is None else (st.carry.start, st.carry.core)
         var, nf = m.pairwise_variances(st.x, valid, p.pairwise_variance, p.var_floor_m2, centered=centered,
-                                       start=start, count=count)
+                                       start=start, count=count, mom=subset_moments(st, valid))
         eff, w = m.pairwise_raw_weights(var, st.state, p)
         return eff, w, nf
 
@@ -84,3 +84,22 @@ def variance_overlap(k: PairwiseVarianceParams, centered: bool) -> tuple[int, in
     """Frames before and after a frame that its variance window spans."""
     w = k.window_frames
     return (w // 2, w - w // 2) if centered else (w, 0)
+
+
+def subset_moments(st: Stacked, valid: np.ndarray) -> np.ndarray | None:
+    """``m.pair_moments(st.x, valid)`` of a leave-one-out fusion (``st.subset``) from the moments
+    of all the sensors' pairs before the cross-view check, computed once: this subset's pairs,
+    zeroed where the check rejected one of the two (the same floats); None for other stacks and
+    for short ones (``m.pair_moments`` computes those another way)."""
+    sub = st.subset
+    if sub is None or st.carry is not None or st.x.shape[0] <= 64:
+        return None
+    base = sub.cache.get("pair-moments")
+    if base is None:
+        base = sub.cache["pair-moments"] = m.pair_moments(sub.full.x, sub.full.valid)
+    mom = np.take(base, sub.pair_index(), axis=2)
+    tt, ss, jj = np.nonzero(st.valid & ~valid)  # the joint-frames the check rejected
+    if tt.size:  # every pair with a rejected sensor: zero, as both-not-valid pairs already are
+        pp = m.sensor_pairs(len(st.sensors))[ss]  # (n, s - 1)
+        mom[tt[:, None], :, pp, jj[:, None]] = 0.0
+    return mom
