@@ -56,6 +56,13 @@ def _pattern_inverse(n_sensors: int, lam: float, code: int) -> np.ndarray:
     return np.linalg.inv((inc * use[:, None]).T @ inc + lam * np.eye(n_sensors))
 
 
+def where_xyz(keep: np.ndarray, x: np.ndarray, other: np.ndarray | float) -> np.ndarray:
+    """``np.where(keep[..., None], x, other)`` for positions x (..., 3) and a mask (...): the
+    same array, the mask repeated over the three axes first (a where broadcast over the
+    length-3 axis is several times slower)."""
+    return np.where(np.repeat(keep[..., None], 3, axis=-1), x, other)
+
+
 def combine(x: np.ndarray, valid: np.ndarray, raw_w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Weighted mean over the sensors valid at each frame.
 
@@ -71,7 +78,7 @@ def combine(x: np.ndarray, valid: np.ndarray, raw_w: np.ndarray) -> tuple[np.nda
     tot = w.sum(axis=-2, keepdims=True)
     ok = tot > 0
     w = np.divide(w, tot, out=np.zeros_like(w), where=ok)
-    xz = np.where(w[..., None] > 0, x, 0.0)
+    xz = where_xyz(w > 0, x, 0.0)
     fused = np.einsum("...sj,...sjk->...jk", w, xz)
     fused[~ok[..., 0, :]] = np.nan
     n = (w > 0).sum(axis=-2).astype(np.uint8)
@@ -121,7 +128,7 @@ def awf_paper_sums(x: np.ndarray, valid: np.ndarray, prev: list[np.ndarray] | No
     Each entry is the sequential sum of its own terms, so the sums of a subset of the sensors
     are the entries of those sensors and of their pairs (what the leave-one-out uses)."""
     f, s, j, _ = x.shape
-    xz = np.where(valid[..., None], x, 0.0)
+    xz = where_xyz(valid, x, 0.0)
     a, b = pairs(s)
     k = a.size
     # the terms side by side (one running sum for all); dot products as three strided
@@ -502,7 +509,7 @@ def smooth_fused(pos: np.ndarray, valid: np.ndarray, window: int, order: int, ce
         return pos
     off = smooth_offsets(window, centered)
     f = pos.shape[0]
-    xz = np.where(valid[..., None], pos, 0.0)
+    xz = where_xyz(valid, pos, 0.0)
     code = np.zeros(valid.shape, dtype=np.int64)
     for i, u in enumerate(off):
         lo, hi = max(0, -u), min(f, f - u)  # frames t with 0 <= t + u < f
@@ -551,7 +558,7 @@ def kalman_measurements(x: np.ndarray, valid: np.ndarray, meas_var: float
     n = valid.sum(axis=-2)
     seen = n > 0
     nn = np.maximum(n, 1)
-    z = np.where(valid[..., None], x, 0.0).sum(axis=-3) / nn[..., None]
+    z = where_xyz(valid, x, 0.0).sum(axis=-3) / nn[..., None]
     return seen, z, meas_var / nn
 
 

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.errors import StageError
-from kinlog.stages.fuse.methods import window_sums
+from kinlog.stages.fuse.methods import where_xyz, window_sums
 from kinlog.stages.fuse.params import CvSmootherParams
 
 CLASSES = ("trunk", "arm", "hand", "knee", "foot")
@@ -133,7 +133,7 @@ def smooth_cv(pos: np.ndarray, valid: np.ndarray, lam: np.ndarray, half: int) ->
     n = 2 * half + 1
     f = pos.shape[0]
     lam2 = np.broadcast_to(np.asarray(lam, dtype=np.float64), valid.shape)
-    xz = np.where(valid[..., None], pos, 0.0)
+    xz = where_xyz(valid, pos, 0.0)
     lams = np.unique(lam2)
     out = pos.copy()
     # frames whose whole window is valid: a convolution (invalid count in the window == 0)
@@ -248,7 +248,7 @@ def project_bones(pos: np.ndarray, valid: np.ndarray, var: np.ndarray, length: n
     """
     if iterations <= 0 or bones.shape[0] == 0:
         return pos
-    xt = np.ascontiguousarray(np.moveaxis(np.where(valid[..., None], pos, 0.0), 0, -1))  # (j, 3, f)
+    xt = np.ascontiguousarray(np.moveaxis(where_xyz(valid, pos, 0.0), 0, -1))  # (j, 3, f)
     vt = np.ascontiguousarray(valid.T)
     wt = np.ascontiguousarray(var.T)
     lt = np.ascontiguousarray(length.T)  # (b, f)
@@ -270,7 +270,7 @@ def project_bones(pos: np.ndarray, valid: np.ndarray, var: np.ndarray, length: n
             xt[pa] += fa[:, None, :] * d
             xt[ch] -= fc[:, None, :] * d
     out = np.moveaxis(xt, -1, 0)
-    return np.where(valid[..., None], out, pos)
+    return where_xyz(valid, out, pos)
 
 
 def project_bones_frame(pos: np.ndarray, valid: np.ndarray, var: np.ndarray, length: np.ndarray,
