@@ -128,22 +128,23 @@ def awf_paper_sums(x: np.ndarray, valid: np.ndarray, prev: list[np.ndarray] | No
     Each entry is the sequential sum of its own terms, so the sums of a subset of the sensors
     are the entries of those sensors and of their pairs (what the leave-one-out uses)."""
     f, s, j, _ = x.shape
-    xz = where_xyz(valid, x, 0.0)
     a, b = pairs(s)
     k = a.size
-    # the terms side by side (one running sum for all); dot products as three strided
-    # products and adds: the same floats as np.sum over the length-3 axis, far faster
+    xs = np.ascontiguousarray(np.moveaxis(where_xyz(valid, x, 0.0), (1, 3), (0, 1)))  # (s, 3, f, j)
+    # the terms side by side (one running sum for all); dot products as three products and
+    # adds in axis order: the floats of np.sum over the length-3 axis, several times faster
     terms = np.empty((f, 2 * s + 2 * k, j))
     terms[:, :s] = valid
-    np.multiply(xz[..., 0], xz[..., 0], out=terms[:, s:2 * s])
-    terms[:, s:2 * s] += xz[..., 1] * xz[..., 1]
-    terms[:, s:2 * s] += xz[..., 2] * xz[..., 2]
-    np.logical_and(valid[:, a], valid[:, b], out=terms[:, 2 * s:2 * s + k], casting="unsafe")
-    xt = np.moveaxis(xz, -1, 0)  # (3, f, s, j) view
-    rij = terms[:, 2 * s + k:]
-    np.multiply(xt[0][:, a], xt[0][:, b], out=rij)
-    rij += xt[1][:, a] * xt[1][:, b]
-    rij += xt[2][:, a] * xt[2][:, b]
+    terms[:, 2 * s:2 * s + k] = valid[:, a] & valid[:, b]
+    dots = np.empty((s + k, f, j))  # R_ii terms, then R_ij terms
+    tmp = np.empty((f, j))
+    for q, (ia, ib) in enumerate([(i, i) for i in range(s)] + list(zip(a, b, strict=True))):
+        xa, xb, r = xs[ia], xs[ib], dots[q]
+        np.multiply(xa[0], xb[0], out=r)
+        r += np.multiply(xa[1], xb[1], out=tmp)
+        r += np.multiply(xa[2], xb[2], out=tmp)
+    terms[:, s:2 * s] = np.moveaxis(dots[:s], 0, 1)
+    terms[:, 2 * s + k:] = np.moveaxis(dots[s:], 0, 1)
     csum = np.empty_like(terms)
     if f:  # row by row: the sequential additions of np.cumsum, faster on this layout
         if prev is None:
