@@ -56,6 +56,13 @@ def _pattern_inverse(n_sensors: int, lam: float, code: int) -> np.ndarray:
     return np.linalg.inv((inc * use[:, None]).T @ inc + lam * np.eye(n_sensors))
 
 
+def where_xyz(keep: np.ndarray, x: np.ndarray, other: np.ndarray | float) -> np.ndarray:
+    """``np.where(keep[..., None], x, other)`` for positions x (..., 3) and a mask (...): the
+    same array, the mask repeated over the three axes first (a where broadcast over the
+    length-3 axis is several times slower)."""
+    return np.where(np.repeat(keep[..., None], 3, axis=-1), x, other)
+
+
 def combine(x: np.ndarray, valid: np.ndarray, raw_w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Weighted mean over the sensors valid at each frame.
 
@@ -71,7 +78,7 @@ def combine(x: np.ndarray, valid: np.ndarray, raw_w: np.ndarray) -> tuple[np.nda
     tot = w.sum(axis=-2, keepdims=True)
     ok = tot > 0
     w = np.divide(w, tot, out=np.zeros_like(w), where=ok)
-    xz = np.where(w[..., None] > 0, x, 0.0)
+    xz = where_xyz(w > 0, x, 0.0)
     fused = np.einsum("...sj,...sjk->...jk", w, xz)
     fused[~ok[..., 0, :]] = np.nan
     n = (w > 0).sum(axis=-2).astype(np.uint8)
@@ -107,32 +114,66 @@ def awf_paper_variances(x: np.ndarray, valid: np.ndarray, floor: float, *, state
     Returns:
         (variances (f, s, j), NaN where undefined; floored below ``floor`` (counted)).
     """
-    f, s, j, _ = x.shape
-    xz = np.where(valid[..., None], x, 0.0)
-    a, b = pairs(s)
-    both = valid[:, a] & valid[:, b]
-    terms = (valid.astype(np.float64), np.sum(xz * xz, axis=-1), both.astype(np.float64),
-             np.sum(xz[:, a] * xz[:, b], axis=-1))
-    prev = state.get("sums") if state is not None else None
-    if prev is None:
-        sums = [np.cumsum(t, axis=0) for t in terms]
-    else:  # the previous chunk's last sums as the first addend: the same sequential additions
-        sums = [np.cumsum(np.concatenate([p0[None], t]), axis=0)[1:] for t, p0 in zip(terms, prev, strict=True)]
-    if state is not None and f:
+    sums = awf_paper_sums(x, valid, state.get("sums") if state is not None else None)
+    if state is not None and x.shape[0]:
         state["sums"] = [c[-1].copy() for c in sums]
+    return awf_paper_from_sums(sums, valid, floor, count)
+
+
+def awf_paper_sums(x: np.ndarray, valid: np.ndarray, prev: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """The running sums of eqs. 17-18 at every frame: [m (f, s, j), R_ii sum (f, s, j),
+    l (f, n_pairs, j), R_ij sum (f, n_pairs, j)], pairs as :func:`pairs`. ``prev``: the four
+    sums at the frame before ``x[0]`` (None: the session start).
+
+    Each entry is the sequential sum of its own terms, so the sums of a subset of the sensors
+    are the entries of those sensors and of their pairs (what the leave-one-out uses)."""
+    f, s, j, _ = x.shape
+    a, b = pairs(s)
+    k = a.size
+    xs = np.ascontiguousarray(np.moveaxis(where_xyz(valid, x, 0.0), (1, 3), (0, 1)))  # (s, 3, f, j)
+    # the terms side by side (one running sum for all); dot products as three products and
+    # adds in axis order: the floats of np.sum over the length-3 axis, several times faster
+    terms = np.empty((f, 2 * s + 2 * k, j))
+    terms[:, :s] = valid
+    terms[:, 2 * s:2 * s + k] = valid[:, a] & valid[:, b]
+    dots = np.empty((s + k, f, j))  # R_ii terms, then R_ij terms
+    tmp = np.empty((f, j))
+    for q, (ia, ib) in enumerate([(i, i) for i in range(s)] + list(zip(a, b, strict=True))):
+        xa, xb, r = xs[ia], xs[ib], dots[q]
+        np.multiply(xa[0], xb[0], out=r)
+        r += np.multiply(xa[1], xb[1], out=tmp)
+        r += np.multiply(xa[2], xb[2], out=tmp)
+    terms[:, s:2 * s] = np.moveaxis(dots[:s], 0, 1)
+    terms[:, 2 * s + k:] = np.moveaxis(dots[s:], 0, 1)
+    csum = np.empty_like(terms)
+    if f:  # row by row: the sequential additions of np.cumsum, faster on this layout
+        if prev is None:
+            csum[0] = terms[0]
+        else:
+            np.add(np.concatenate(prev, axis=0), terms[0], out=csum[0])
+        for t in range(1, f):
+            np.add(csum[t - 1], terms[t], out=csum[t])
+    return [csum[:, :s], csum[:, s:2 * s], csum[:, 2 * s:2 * s + k], csum[:, 2 * s + k:]]
+
+
+def awf_paper_from_sums(sums: list[np.ndarray], valid: np.ndarray, floor: float, count: slice = slice(None)
+                        ) -> tuple[np.ndarray, int]:
+    """:func:`awf_paper_variances` from the running sums of :func:`awf_paper_sums` (of the
+    sensors of ``valid`` (f, s, j) and their pairs, in :func:`pairs` order)."""
     m, rii, l, rij = sums  # noqa: E741 (the paper's l)
+    s = m.shape[1]
     with np.errstate(invalid="ignore", divide="ignore"):
         rii = rii / m
         rij = rij / l  # (f, pairs, j), NaN/inf-free where l > 0
     defined = l > 0
-    rsum = np.zeros((f, s, j))
-    rcnt = np.zeros((f, s, j))
     rz = np.where(defined, rij, 0.0)
-    for p in range(a.size):
-        rsum[:, a[p]] += rz[:, p]
-        rsum[:, b[p]] += rz[:, p]
-        rcnt[:, a[p]] += defined[:, p]
-        rcnt[:, b[p]] += defined[:, p]
+    # each sensor's partners in pair order (the order the loop over pairs adds them in)
+    sp = sensor_pairs(s) if s > 1 else np.zeros((s, 0), np.intp)
+    rsum = np.zeros((m.shape[0], s, m.shape[2]))
+    rcnt = np.zeros(rsum.shape)
+    for q in range(sp.shape[1]):
+        rsum += rz[:, sp[:, q]]
+        rcnt += defined[:, sp[:, q]]
     with np.errstate(invalid="ignore", divide="ignore"):
         var = rii - rsum / rcnt
     var[(m == 0) | (rcnt == 0)] = np.nan
@@ -330,19 +371,20 @@ def shrink_to_mean(var: np.ndarray, counts: np.ndarray, n_sensors: int, n0: floa
 
 def pairwise_variances(
     x: np.ndarray, valid: np.ndarray, p: PairwiseVarianceParams, floor: float, *, centered: bool | None = None,
-    start: int = 0, count: slice = slice(None),
+    start: int = 0, count: slice = slice(None), mom: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Windowed pairwise-difference variances per sensor and joint (before the state inflation).
 
     ``start``: the session index of frame 0 (a time chunk; the block updates keep the session's
-    phase); ``count``: the frames whose floored variances are counted.
+    phase); ``count``: the frames whose floored variances are counted; ``mom``: the
+    :func:`pair_moments` of ``x`` and ``valid`` when the caller has them.
 
     Returns:
         (variances (f, s, j) m^2 floored, number of valid joint-frames floored).
     """
     f, s = x.shape[:2]
     centered = p.centered if centered is None else centered
-    mom = pair_moments(x, valid)
+    mom = pair_moments(x, valid) if mom is None else mom
     if centered or p.update_every <= 1:
         csum = running_sums(mom)
         var = window_variances(window_sums(csum, p.window_frames, centered), s, p)
@@ -468,7 +510,7 @@ def smooth_fused(pos: np.ndarray, valid: np.ndarray, window: int, order: int, ce
         return pos
     off = smooth_offsets(window, centered)
     f = pos.shape[0]
-    xz = np.where(valid[..., None], pos, 0.0)
+    xz = where_xyz(valid, pos, 0.0)
     code = np.zeros(valid.shape, dtype=np.int64)
     for i, u in enumerate(off):
         lo, hi = max(0, -u), min(f, f - u)  # frames t with 0 <= t + u < f
@@ -517,7 +559,7 @@ def kalman_measurements(x: np.ndarray, valid: np.ndarray, meas_var: float
     n = valid.sum(axis=-2)
     seen = n > 0
     nn = np.maximum(n, 1)
-    z = np.where(valid[..., None], x, 0.0).sum(axis=-3) / nn[..., None]
+    z = where_xyz(valid, x, 0.0).sum(axis=-3) / nn[..., None]
     return seen, z, meas_var / nn
 
 
