@@ -58,9 +58,10 @@ from kinlog.stages.align.facing import leg_swap_frames
 from kinlog.stages.align.params import FacingParams
 from kinlog.stages.align.resample import Geometry, frame_geometry, interpolate, valid_brackets
 from kinlog.stages.align.timesync import ClockFit, calibration_clock
+from kinlog.stages.clean.arrays import finite3, norm3
 from kinlog.stages.clean.params import CrossViewParams
 from kinlog.stages.clean.two_others import Rule, bone_error, decide, session_bone_lengths, window_share
-from kinlog.stages.robust import CHI3_MEDIAN, masked_median
+from kinlog.stages.robust import CHI3_MEDIAN, masked_median, median_of
 from kinlog.types import Calibration, Reason, Skeletons, TrackingState
 
 log = logging.getLogger(__name__)
@@ -113,39 +114,57 @@ def two_others_on(params: CrossViewParams, n_sensors: int) -> bool:
     return params.two_others == "evidence" or (params.two_others == "small_rigs" and n_sensors <= params.min_others)
 
 
-def _median_others(x: np.ndarray, ok: np.ndarray, min_others: int) -> np.ndarray:
-    """Coordinate-wise median over axis 0 of the valid entries: x (m, n, J, 3), ok (m, n, J);
-    NaN where fewer than ``min_others`` are valid."""
-    med = masked_median(np.moveaxis(x, 0, -3), np.moveaxis(ok, 0, -2))
-    med[ok.sum(axis=0) < min_others] = np.nan
+def _median_others(xs: list[np.ndarray], oks: list[np.ndarray], min_others: int) -> np.ndarray:
+    """Coordinate-wise median of the valid entries of the others: xs one float64 (n, J, 3) and
+    oks one bool (n, J) per other; NaN where fewer than ``min_others`` are valid."""
+    med = median_of(xs, oks)
+    cnt = np.zeros(oks[0].shape, dtype=np.int16)
+    for ok in oks:
+        cnt += ok
+    med[cnt < min_others] = np.nan
     return med
 
 
-def _weighted_others(x: np.ndarray, ok: np.ndarray, sigma: np.ndarray, params: CrossViewParams,
+def _weighted_others(xs: list[np.ndarray], oks: list[np.ndarray], sigma: np.ndarray, params: CrossViewParams,
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Inverse-variance weighted mean of the others that agree with their median.
 
-    x (m, n, J, 3), ok (m, n, J), sigma (m, J) each other's deviation scale (m). An other
-    farther than ``max(gate_m, gate_k * sigma)`` from the median is left out (its own outlier);
-    NaN where fewer than ``min_others`` others remain.
+    xs one float64 (n, J, 3) and oks one bool (n, J) per other, sigma (m, J) each other's
+    deviation scale (m). An other farther than ``max(gate_m, gate_k * sigma)`` from the median
+    is left out (its own outlier); NaN where fewer than ``min_others`` others remain. One other
+    at a time (the sums over the others in their order, as a sum over a stacked axis 0 adds).
     """
-    med = _median_others(x, ok, params.min_others)
-    d = np.linalg.norm(x - med[None], axis=3)
+    med = _median_others(xs, oks, params.min_others)
     sig = np.where(np.isfinite(sigma) & (sigma > 0), sigma, np.nan)[:, None, :]
-    with np.errstate(invalid="ignore"):
-        inl = ok & (d <= np.maximum(params.gate_m, params.gate_k * sig))
-    w = np.where(inl, 1.0 / np.where(np.isfinite(sig), sig, np.inf) ** 2, 0.0)
-    sw = w.sum(axis=0)
-    cons = (w[..., None] * np.where(inl[..., None], x, 0.0)).sum(axis=0) / np.where(sw > 0, sw, 1.0)[..., None]
+    inv = 1.0 / np.where(np.isfinite(sig), sig, np.inf) ** 2
+    n_in = np.zeros(oks[0].shape, dtype=np.int16)
+    for i, (x, ok) in enumerate(zip(xs, oks, strict=True)):
+        with np.errstate(invalid="ignore"):
+            inl = ok & (norm3(x - med) <= np.maximum(params.gate_m, params.gate_k * sig[i]))
+        w = np.where(inl, inv[i], 0.0)
+        n_in += inl
+        term = _rep3(w) * np.where(_rep3(inl), x, 0.0)
+        if i == 0:  # the first term as it is (0.0 + -0.0 would lose a sign)
+            sw, tot = w, term
+        else:
+            sw += w
+            tot += term
+    cons = tot / _rep3(np.where(sw > 0, sw, 1.0))
     # fewer than min_others agreeing others: no consensus there (the median of two is their
     # midpoint: it cannot out-vote an error in one of them, hence the default of three)
-    none = inl.sum(axis=0) < params.min_others
+    none = n_in < params.min_others
     cons[none] = np.nan
     # per-axis variance of the weighted mean: each other's per-axis sigma is its median 3-D
     # distance / CHI3_MEDIAN (an isotropic Gaussian), so var = 1 / sum(1 / sigma_axis^2)
     var = np.where(sw > 0, CHI3_MEDIAN**-2 / np.where(sw > 0, sw, 1.0), np.nan)
     var[none] = np.nan
     return cons, var
+
+
+def _rep3(a: np.ndarray) -> np.ndarray:
+    """(..., J) -> (..., J, 3), each value three times (faster in a product with coordinates
+    than broadcasting over their short last axis)."""
+    return np.repeat(a[..., None], 3, axis=-1)
 
 
 _CHUNK = 8192  # frames per chunk of the (others, frames, joints, 3) temporaries
@@ -226,16 +245,38 @@ def _view(sk: Skeletons, cal: Calibration, js: JointSet, leg_swaps: np.ndarray |
     frame by ``cal``; ``exclude`` bool (n, J) (clean labels) or None: samples kept out of
     ``other``."""
     idx = label_index(sk.n_frames, js.mirror, js.leg_mirror, cal.mirrored, leg_swaps)
-    rows = np.arange(sk.n_frames)[:, None]
-    ok = sk.valid & np.isfinite(sk.positions).all(axis=2)
-    pos = cal.transform.apply(np.where(ok[..., None], sk.positions, np.nan))
-    own = sk.with_(positions=pos[rows, idx], valid=ok[rows, idx], reason=sk.reason[rows, idx],
-                   state=sk.state[rows, idx], frame=cal.reference)
+    flat = _flat_index(idx)
+    ok = sk.valid & finite3(sk.positions)
+    pos = cal.transform.apply(np.where(_rep3(ok), sk.positions, np.nan))
+    own = sk.with_(positions=_take(pos, flat), valid=_take(ok, flat), reason=_take(sk.reason, flat),
+                   state=_take(sk.state, flat), frame=cal.reference)
     # as one of the others: without the excluded samples (the sensor is still judged on all)
     ok_o = ok & ~exclude if exclude is not None else ok
     other = own if ok_o is ok else own.with_(
-        positions=np.where(ok_o[..., None], pos, np.nan)[rows, idx], valid=ok_o[rows, idx])
+        positions=_take(np.where(_rep3(ok_o), pos, np.nan), flat), valid=_take(ok_o, flat))
     return _View(own, other, idx, calibration_clock(cal, sk.t_ns))
+
+
+def _flat_index(idx: np.ndarray) -> np.ndarray:
+    """int64 (n * J,): ``idx`` int64 (n, J) (a joint per frame and joint) as flat indices into
+    the rows of an (n * J, ...) array, so that ``_take(a, _flat_index(idx))`` is
+    ``a[np.arange(n)[:, None], idx]`` (one contiguous take instead of a 2-D fancy index)."""
+    n, nj = idx.shape
+    return (np.arange(n, dtype=np.int64)[:, None] * nj + idx).ravel()
+
+
+def _inverse_index(flat: np.ndarray) -> np.ndarray:
+    """The flat index of the inverse permutation: with ``idx`` a permutation in every frame,
+    ``_take(v, _inverse_index(_flat_index(idx)))`` is the array ``out`` written by
+    ``out[np.arange(n)[:, None], idx] = v``."""
+    inv = np.empty_like(flat)
+    inv[flat] = np.arange(flat.size, dtype=flat.dtype)
+    return inv
+
+
+def _take(a: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """``a`` (n, J, ...) with its (frame, joint) entries taken at ``flat`` (``_flat_index``)."""
+    return np.take(a.reshape(flat.size, *a.shape[2:]), flat, axis=0).reshape(a.shape)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -389,14 +430,15 @@ def _consensus(s: str, others: list[str], rnd: _Round) -> _Consensus:
                                   params.max_gap_s * 1e9, c)
             xs.append(xk)
             oks.append(okk)
-        x, ok = np.stack(xs), np.stack(oks)
         if rnd.two_on:
-            inf, x = x[..., 3] > 0, x[..., :3]
+            inf = np.stack([xk[..., 3] > 0 for xk in xs])
+            xs = [xk[..., :3] for xk in xs]
         if sg is None:
-            cons[c] = _median_others(x, ok, params.min_others)
+            cons[c] = _median_others(xs, oks, params.min_others)
         else:
-            cons[c], var[c] = _weighted_others(x, ok, sg, params)
+            cons[c], var[c] = _weighted_others(xs, oks, sg, params)
         if tw is not None:
+            x, ok = np.stack(xs), np.stack(oks)
             tw.gather(c, x, ok, inf, sg, own.positions[c], own.valid[c], cons[c], var[c], params, rnd.detecting)
     rule = np.where(np.isfinite(cons).all(axis=2), Rule.CONSENSUS, Rule.NONE).astype(np.int8)
     if tw is not None:
@@ -417,24 +459,18 @@ def _compared(own_pos: np.ndarray, own_ok: np.ndarray, idx: np.ndarray, idx0: np
     """
     n, nj = own_ok.shape
     res = own_pos - cons.cons
-    cmp_ok = own_ok & np.isfinite(res).all(axis=2)
-    res[~cmp_ok] = np.nan
+    cmp_ok = own_ok & finite3(res)
+    np.copyto(res, np.nan, where=_rep3(~cmp_ok))
     n_cmp = cmp_ok.sum(axis=0)
     if params.subtract_offset:
         res -= np.nan_to_num(_nanmedian0(res))[None]  # (J, 3) the view's systematic offset
-    e = np.linalg.norm(res, axis=2)
-    rows = np.arange(n)[:, None]
-    e_cl = np.full((n, nj), np.nan)
-    r_cl = np.full((n, nj, 3), np.nan)
-    e_cl[rows, idx] = e  # back to clean labels (idx is a permutation per frame)
-    r_cl[rows, idx] = res
-    se_cl = np.full((n, nj), np.nan)
-    se_cl[rows, idx] = np.sqrt(np.where(cmp_ok, cons.var, np.nan))
-    rule_cl = np.zeros((n, nj), np.int8)
-    rule_cl[rows, idx] = np.where(cmp_ok, cons.rule, Rule.NONE)
-    fit_cl = np.zeros((n, nj), bool)
-    if cons.bones_fit is not None:
-        fit_cl[rows, idx] = cons.bones_fit & cmp_ok
+    # back to clean labels (idx is a permutation per frame)
+    inv = _inverse_index(_flat_index(idx))
+    e_cl = _take(norm3(res), inv)
+    r_cl = _take(res, inv)
+    se_cl = _take(np.sqrt(np.where(cmp_ok, cons.var, np.nan)), inv)
+    rule_cl = _take(np.where(cmp_ok, cons.rule, Rule.NONE).astype(np.int8), inv)
+    fit_cl = _take(cons.bones_fit & cmp_ok, inv) if cons.bones_fit is not None else np.zeros((n, nj), bool)
     n_cl = np.zeros(nj, dtype=np.int64)
     n_cl[idx0] = n_cmp  # joint counts: the mirror permutation (leg swaps are rare)
     return Deviation(e_cl, n_cl, r_cl, swap, se_cl, rule_cl, fit_cl)
