@@ -56,10 +56,11 @@ from kinlog.errors import ParameterError
 from kinlog.joints import JointSet
 from kinlog.stages.align.facing import leg_swap_frames
 from kinlog.stages.align.params import FacingParams
-from kinlog.stages.align.resample import Geometry, frame_geometry, interpolate, valid_brackets
+from kinlog.stages.align.resample import frame_geometry
 from kinlog.stages.align.timesync import ClockFit, calibration_clock
 from kinlog.stages.clean.arrays import finite3, norm3
 from kinlog.stages.clean.params import CrossViewParams
+from kinlog.stages.clean.resampled import Resampler
 from kinlog.stages.clean.two_others import Rule, bone_error, decide, session_bone_lengths, window_share
 from kinlog.stages.robust import CHI3_MEDIAN, masked_median, median_of
 from kinlog.types import Calibration, Reason, Skeletons, TrackingState
@@ -239,15 +240,14 @@ class _View:
     clock: ClockFit
 
 
-def _view(sk: Skeletons, cal: Calibration, js: JointSet, leg_swaps: np.ndarray | None,
-          exclude: np.ndarray | None) -> _View:
-    """``sk`` (own frame, clean labels) relabelled as align does and moved into the reference
-    frame by ``cal``; ``exclude`` bool (n, J) (clean labels) or None: samples kept out of
-    ``other``."""
+def _view(s: str, sk: Skeletons, cal: Calibration, js: JointSet, leg_swaps: np.ndarray | None,
+          exclude: np.ndarray | None, cache: Resampler) -> _View:
+    """``sk`` of sensor ``s`` (own frame, clean labels) relabelled as align does and moved into
+    the reference frame by ``cal``; ``exclude`` bool (n, J) (clean labels) or None: samples
+    kept out of ``other``."""
     idx = label_index(sk.n_frames, js.mirror, js.leg_mirror, cal.mirrored, leg_swaps)
     flat = _flat_index(idx)
-    ok = sk.valid & finite3(sk.positions)
-    pos = cal.transform.apply(np.where(_rep3(ok), sk.positions, np.nan))
+    pos, ok = cache.placed(s, sk.positions, sk.valid, cal.transform)
     own = sk.with_(positions=_take(pos, flat), valid=_take(ok, flat), reason=_take(sk.reason, flat),
                    state=_take(sk.state, flat), frame=cal.reference)
     # as one of the others: without the excluded samples (the sensor is still judged on all)
@@ -291,8 +291,7 @@ class _Round:
         bone_lengths: float64 (n_bones,) m, or None when the two-others rule is off.
         with4: sensor -> float64 (n, J, 4), each other's joints (m) with an INFERRED flag as a
             4th coordinate (empty when the two-others rule is off).
-        brackets: sensor -> valid brackets of ``other`` (filled on demand).
-        geometry: (other, judged) -> resampling Geometry (filled on demand; the caller's cache).
+        cache: what the rounds share (the caller's, kept between rounds).
     """
 
     views: dict[str, _View]
@@ -303,17 +302,17 @@ class _Round:
     detecting: bool
     bone_lengths: np.ndarray | None
     with4: dict[str, np.ndarray]
-    brackets: dict[str, tuple[np.ndarray, np.ndarray]]
-    geometry: dict[tuple[str, str], Geometry]
+    cache: Resampler
 
 
 def _round(skeletons: dict[str, Skeletons], calibrations: dict[str, Calibration], params: CrossViewParams,
-           inputs: RoundInputs, cache: dict[tuple[str, str], Geometry] | None) -> _Round:
+           inputs: RoundInputs, cache: Resampler | None) -> _Round:
     """Every sensor's view in the reference frame and what the round shares (see ``_Round``)."""
     names = list(skeletons)
     js = skeletons[names[0]].joint_set
-    views = {s: _view(skeletons[s], calibrations[s], js, (inputs.leg_swaps or {}).get(s),
-                      inputs.exclude[s] if inputs.exclude is not None and s in inputs.exclude else None)
+    cache = cache if cache is not None else Resampler()
+    views = {s: _view(s, skeletons[s], calibrations[s], js, (inputs.leg_swaps or {}).get(s),
+                      inputs.exclude[s] if inputs.exclude is not None and s in inputs.exclude else None, cache)
              for s in names}
     two_on = two_others_on(params, len(names))
     bone_lengths = inputs.bone_lengths
@@ -327,8 +326,7 @@ def _round(skeletons: dict[str, Skeletons], calibrations: dict[str, Calibration]
                                 .astype(np.float64)], axis=2) for k in names} if two_on else {}
     return _Round(views=views, js=js, params=params, inputs=inputs, two_on=two_on,
                   detecting=inputs.leg_swaps is None and params.leg_swaps,  # own legs not final yet
-                  bone_lengths=bone_lengths, with4=with4, brackets={},
-                  geometry=cache if cache is not None else {})
+                  bone_lengths=bone_lengths, with4=with4, cache=cache)
 
 
 def cross_view_deviation(
@@ -337,7 +335,7 @@ def cross_view_deviation(
     params: CrossViewParams,
     inputs: RoundInputs | None = None,
     *,
-    cache: dict[tuple[str, str], Geometry] | None = None,
+    cache: Resampler | None = None,
 ) -> dict[str, Deviation]:
     """Deviation of each sensor's joint-frames from the other sensors' consensus.
 
@@ -348,8 +346,9 @@ def cross_view_deviation(
         params: CrossViewParams.
         inputs: RoundInputs (leg swaps, samples excluded from the consensus, weights, bone
             lengths); None: all defaults (leg swaps found here, plain median, nothing excluded).
-        cache: a dict kept between calls on the same session (the resampling geometry of
-            each pair of sensors, which depends only on the timestamps and clocks).
+        cache: a :class:`resampled.Resampler` kept between calls on the same session (each
+            sensor in the reference frame, the resampling geometry of each pair of sensors,
+            the resampled others: only the joints that changed are resampled again).
 
     Returns:
         sensor -> Deviation. A sensor with fewer than ``min_others`` others (two with
@@ -410,11 +409,10 @@ def _consensus(s: str, others: list[str], rnd: _Round) -> _Consensus:
     own = rnd.views[s].own
     n, nj = own.n_frames, len(rnd.js)
     target = np.rint(rnd.views[s].clock.to_reference(own.t_ns)).astype(np.int64)
+    geometry = rnd.cache.geometry
     for k in others:
-        if k not in rnd.brackets:
-            rnd.brackets[k] = valid_brackets(rnd.views[k].other.valid)
-        if (k, s) not in rnd.geometry:
-            rnd.geometry[(k, s)] = frame_geometry(rnd.views[k].other.t_ns, rnd.views[k].clock, target)
+        if (k, s) not in geometry:
+            geometry[(k, s)] = frame_geometry(rnd.views[k].other.t_ns, rnd.views[k].clock, target)
     # each other's scale in ITS aligned labels (its mirror permutation)
     sigma = rnd.inputs.sigma
     sg = None if sigma is None else np.stack([sigma[k][rnd.views[k].idx[0]] for k in others])
@@ -426,8 +424,7 @@ def _consensus(s: str, others: list[str], rnd: _Round) -> _Consensus:
         xs, oks = [], []
         for k in others:
             src = rnd.with4[k] if rnd.two_on else rnd.views[k].other.positions
-            xk, okk = interpolate(src, rnd.views[k].other.valid, rnd.brackets[k], rnd.geometry[(k, s)],
-                                  params.max_gap_s * 1e9, c)
+            xk, okk = rnd.cache.resample(k, s, src, rnd.views[k].other.valid, params.max_gap_s * 1e9, c)
             xs.append(xk)
             oks.append(okk)
         if rnd.two_on:
@@ -675,7 +672,7 @@ def _judge(results: dict[str, Any], calibrations: dict[str, Calibration], params
     sks = {s: results[s].skeletons for s in names}
     judged = {s: sks[s].valid & ~results[s].unusable[None] for s in names}
     two_on = two_others_on(params, len(names))
-    cache: dict[tuple[str, str], Geometry] = {}
+    cache = Resampler()
     lengths = None
     if two_on:  # the subject's bone lengths over the session (frame-free: own frames will do)
         js = sks[names[0]].joint_set
