@@ -33,6 +33,7 @@ class _Source:
         version: how many different series this sensor has had; changed: int (k,), the joints
             that differ between version - 1 and this one.
         brackets: ``valid_brackets(valid)``, made when first needed (None before).
+        part: the changed joints' (src, valid, brackets), made when first needed.
     """
 
     src: np.ndarray
@@ -40,6 +41,20 @@ class _Source:
     version: int
     changed: np.ndarray
     brackets: tuple[np.ndarray, np.ndarray] | None = None
+    part: tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
+
+    def whole(self) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """(src, valid, brackets) of every joint."""
+        if self.brackets is None:
+            self.brackets = valid_brackets(self.valid)
+        return self.src, self.valid, self.brackets
+
+    def changed_part(self) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """(src, valid, brackets) of the changed joints only (shared by every judged sensor)."""
+        if self.part is None:
+            v = self.valid[:, self.changed]
+            self.part = (self.src[:, self.changed], v, valid_brackets(v))
+        return self.part
 
 
 @dataclasses.dataclass(eq=False)
@@ -122,15 +137,12 @@ class Resampler:
             if cols.size == 0:
                 x, ok = last.x, last.ok
             else:
-                sub_v = valid[:, cols]
-                xs, oks = interpolate(src[:, cols], sub_v, valid_brackets(sub_v), geo, gap_ns, rows)
+                xs, oks = interpolate(*st.changed_part(), geo, gap_ns, rows)
                 x, ok = last.x.copy(), last.ok.copy()
                 x[:, cols] = xs
                 ok[:, cols] = oks
         else:
-            if st.brackets is None:
-                st.brackets = valid_brackets(valid)
-            x, ok = interpolate(src, valid, st.brackets, geo, gap_ns, rows)
+            x, ok = interpolate(*st.whole(), geo, gap_ns, rows)
         x.flags.writeable = False
         ok.flags.writeable = False
         self._done[key] = _Resampled(st.version, x, ok)
