@@ -48,12 +48,8 @@ def bone_rejects(pos: np.ndarray, ok: np.ndarray, js: JointSet, params: BonePara
     with np.errstate(invalid="ignore"):
         badb = both & (np.abs(length - med) > tol)  # (n, nb)
     # per joint: bones touching it (valid ones) and bad ones among them
-    # bone -> joint incidence (nb, J): a product instead of np.add.at (much faster)
-    inc = np.zeros((len(bi), j))
-    inc[np.arange(len(bi)), a] += 1.0
-    inc[np.arange(len(bi)), b] += 1.0
-    n_valid = both.astype(np.float64) @ inc
-    n_bad = badb.astype(np.float64) @ inc
+    n_valid = _per_joint(both, a, b, j)
+    n_bad = _per_joint(badb, a, b, j)
     frac = np.divide(n_bad, n_valid, out=np.zeros_like(n_bad), where=n_valid > 0)
     rej = (n_bad > 0) & (frac >= params.min_bad_fraction)
     # a joint with a single bone (leaf) and its neighbour: blame the leaf only when the
@@ -71,6 +67,19 @@ def bone_rejects(pos: np.ndarray, ok: np.ndarray, js: JointSet, params: BonePara
             lone = hit & (n_valid[:, other] <= 1)  # nothing to tell which end is wrong
             rej[:, leaf] |= lone
     return rej & ok, med
+
+
+def _per_joint(flags: np.ndarray, a: np.ndarray, b: np.ndarray, n_joints: int) -> np.ndarray:
+    """float64 (n, J): per frame and joint, how many of its bones (ends ``a``, ``b`` int (nb,))
+    have ``flags`` bool (n, nb) set. Column by column on the transposed flags: exact counts
+    like the incidence product ``flags @ incidence``, without a BLAS call (whose threads cost
+    more than this product on a busy two-core machine)."""
+    ft = np.ascontiguousarray(flags.T)
+    out = np.zeros((n_joints, flags.shape[0]))
+    for k in range(ft.shape[0]):
+        out[a[k]] += ft[k]
+        out[b[k]] += ft[k]
+    return out.T
 
 
 def twin_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, js: JointSet, max_dist_m: float
