@@ -12,6 +12,13 @@ def finite3(a: np.ndarray) -> np.ndarray:
     return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1]) & np.isfinite(a[..., 2])
 
 
+def rep3(a: np.ndarray) -> np.ndarray:
+    """(..., J) -> (..., J, 3), each value three times: a mask or weight as long as the
+    coordinates it applies to (an operand broadcast over a last axis of 3 makes numpy's inner
+    loop 3 long, several times slower than the same operation on full arrays)."""
+    return np.repeat(a[..., None], 3, axis=-1)
+
+
 def norm3(a: np.ndarray) -> np.ndarray:
     """Euclidean norm over a last axis of 3, float64 (...,): the same value as
     ``np.linalg.norm(a, axis=-1)`` (same summation order), without the reduction."""

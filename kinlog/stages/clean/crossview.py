@@ -58,7 +58,7 @@ from kinlog.stages.align.facing import leg_swap_frames
 from kinlog.stages.align.params import FacingParams
 from kinlog.stages.align.resample import frame_geometry
 from kinlog.stages.align.timesync import ClockFit, calibration_clock
-from kinlog.stages.clean.arrays import finite3, norm3
+from kinlog.stages.clean.arrays import finite3, norm3, rep3
 from kinlog.stages.clean.params import CrossViewParams
 from kinlog.stages.clean.resampled import Resampler
 from kinlog.stages.clean.two_others import Rule, bone_error, decide, session_bone_lengths, window_share
@@ -144,13 +144,13 @@ def _weighted_others(xs: list[np.ndarray], oks: list[np.ndarray], sigma: np.ndar
             inl = ok & (norm3(x - med) <= np.maximum(params.gate_m, params.gate_k * sig[i]))
         w = np.where(inl, inv[i], 0.0)
         n_in += inl
-        term = _rep3(w) * np.where(_rep3(inl), x, 0.0)
+        term = rep3(w) * np.where(rep3(inl), x, 0.0)
         if i == 0:  # the first term as it is (0.0 + -0.0 would lose a sign)
             sw, tot = w, term
         else:
             sw += w
             tot += term
-    cons = tot / _rep3(np.where(sw > 0, sw, 1.0))
+    cons = tot / rep3(np.where(sw > 0, sw, 1.0))
     # fewer than min_others agreeing others: no consensus there (the median of two is their
     # midpoint: it cannot out-vote an error in one of them, hence the default of three)
     none = n_in < params.min_others
@@ -160,12 +160,6 @@ def _weighted_others(xs: list[np.ndarray], oks: list[np.ndarray], sigma: np.ndar
     var = np.where(sw > 0, CHI3_MEDIAN**-2 / np.where(sw > 0, sw, 1.0), np.nan)
     var[none] = np.nan
     return cons, var
-
-
-def _rep3(a: np.ndarray) -> np.ndarray:
-    """(..., J) -> (..., J, 3), each value three times (faster in a product with coordinates
-    than broadcasting over their short last axis)."""
-    return np.repeat(a[..., None], 3, axis=-1)
 
 
 _CHUNK = 8192  # frames per chunk of the (others, frames, joints, 3) temporaries
@@ -253,7 +247,7 @@ def _view(s: str, sk: Skeletons, cal: Calibration, js: JointSet, leg_swaps: np.n
     # as one of the others: without the excluded samples (the sensor is still judged on all)
     ok_o = ok & ~exclude if exclude is not None else ok
     other = own if ok_o is ok else own.with_(
-        positions=_take(np.where(_rep3(ok_o), pos, np.nan), flat), valid=_take(ok_o, flat))
+        positions=_take(np.where(rep3(ok_o), pos, np.nan), flat), valid=_take(ok_o, flat))
     return _View(own, other, idx, calibration_clock(cal, sk.t_ns))
 
 
@@ -457,7 +451,7 @@ def _compared(own_pos: np.ndarray, own_ok: np.ndarray, idx: np.ndarray, idx0: np
     n, nj = own_ok.shape
     res = own_pos - cons.cons
     cmp_ok = own_ok & finite3(res)
-    np.copyto(res, np.nan, where=_rep3(~cmp_ok))
+    np.copyto(res, np.nan, where=rep3(~cmp_ok))
     n_cmp = cmp_ok.sum(axis=0)
     if params.subtract_offset:
         res -= np.nan_to_num(_nanmedian0(res))[None]  # (J, 3) the view's systematic offset

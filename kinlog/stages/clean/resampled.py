@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.stages.align.resample import Geometry, interpolate, valid_brackets
-from kinlog.stages.clean.arrays import finite3
+from kinlog.stages.clean.arrays import finite3, rep3
 from kinlog.types import RigidTransform
 
 
@@ -102,7 +102,7 @@ class Resampler:
         if hit is not None and hit[0] is positions and hit[1] is valid and hit[2] is transform:
             return hit[3], hit[4]
         ok = valid & finite3(positions)
-        pos = transform.apply(np.where(np.repeat(ok[..., None], 3, axis=-1), positions, np.nan))
+        pos = transform.apply(np.where(rep3(ok), positions, np.nan))
         pos.flags.writeable = False
         ok.flags.writeable = False
         self._placed[s] = (positions, valid, transform, pos, ok)
