@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.joints import JointSet
-from kinlog.stages.clean.arrays import finite3
+from kinlog.stages.clean.arrays import finite3, rep3
 from kinlog.stages.clean.checks import Series, run_checks
 from kinlog.stages.clean.crossview import cross_view_pass
 from kinlog.stages.clean.kmeans import KMeansResult, kmeans_batched, simplified_silhouette
@@ -163,7 +163,7 @@ def _cluster_all(preps: list[Series], params: CleanParams) -> list[ClusterInfo |
     for k in ks:
         use = n_pts >= max(k, params.min_points)
         mk = mask & use[:, None]
-        res = kmeans_batched(np.where(mk[:, :, None], x, 0.0), mk, k, seed=kp.seed, max_iter=kp.max_iter, tol=kp.tol_m,
+        res = kmeans_batched(np.where(rep3(mk), x, 0.0), mk, k, seed=kp.seed, max_iter=kp.max_iter, tol=kp.tol_m,
                              float32=kp.float32)
         if len(ks) == 1:
             pick = use
@@ -220,7 +220,7 @@ def _finish(p: Series, clusters: ClusterInfo | None, params: CleanParams) -> Cle
     reason = reason.copy()
     reason[:, unusable] = Reason.UNUSABLE_JOINT
     valid = reason == Reason.OK
-    pos = np.where(valid[:, :, None], p.pos, np.nan)
+    pos = np.where(rep3(valid), p.pos, np.nan)
     sk = Skeletons(sensor=p.raw.sensor, t_ns=p.raw.t_ns.astype(np.int64).copy(), positions=pos, valid=valid,
                    reason=reason, state=p.state, correction=p.correction, body_id=p.subject.body_id.copy(),
                    frame=p.raw.sensor, joint_set=js)

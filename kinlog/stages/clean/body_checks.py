@@ -144,7 +144,10 @@ def lateral_rejects(pos: np.ndarray, ok: np.ndarray, state: np.ndarray, js: Join
         return bad
     lat = lateral_axis(pos, js) if lat is None else lat
     pel = pos[:, _pelvis_index(js)]
-    off = ((pos - pel[:, None]) * lat[:, None]).sum(axis=2)  # (n, J); NaN where missing
+    d = pos - pel[:, None]
+    # (n, J), NaN where missing: the sum over the coordinates written out (a reduction over
+    # a length-3 axis is slow)
+    off = d[..., 0] * lat[:, None, 0] + d[..., 1] * lat[:, None, 1] + d[..., 2] * lat[:, None, 2]
     tracked = ok & (state == TrackingState.TRACKED) & np.isfinite(off)
     mir = np.asarray(js.mirror)
     n_tr = tracked.sum(axis=0)

@@ -23,6 +23,7 @@ import numpy as np
 
 from kinlog.errors import ParameterError
 from kinlog.joints import JointSet
+from kinlog.stages.clean.arrays import rep3
 from kinlog.stages.clean.body_checks import bone_rejects, lateral_rejects, tracking_rejects, twin_rejects
 from kinlog.stages.clean.legswap import apply_leg_swap, leg_swap_frames
 from kinlog.stages.clean.params import CleanParams
@@ -140,7 +141,7 @@ def structure(s: Series, params: CleanParams) -> None:
     """Body structure (joints on the wrong side of their parents) -> STRUCTURE."""
     if not _structure_on(params):
         return
-    ok_pos = np.where(s.ok[:, :, None], s.pos, np.nan)
+    ok_pos = np.where(rep3(s.ok), s.pos, np.nan)
     s.reject(structure_violations(ok_pos, s.js, params.region.structure_margin_m, s.lat), Reason.STRUCTURE)
 
 

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from kinlog.stages.clean import REASON_NAMES, CleanParams, CleanResult
+from kinlog.stages.clean.arrays import rep3
 from kinlog.types import Reason, Skeletons
 
 N_CODES = max(int(r) for r in Reason) + 1
@@ -180,7 +181,7 @@ def with_unusable(res: CleanResult, unusable: np.ndarray) -> CleanResult:
     reason = sk.reason.copy()
     reason[:, unusable] = Reason.UNUSABLE_JOINT
     valid = reason == Reason.OK
-    pos = np.where(valid[:, :, None], sk.positions, np.nan)
+    pos = np.where(rep3(valid), sk.positions, np.nan)
     return dataclasses.replace(res, skeletons=sk.with_(positions=pos, valid=valid, reason=reason),
                                unusable=unusable.copy())
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinlog.stages.clean.arrays import rep3
+
 
 @dataclass(frozen=True, eq=False)
 class KMeansResult:
@@ -183,7 +185,7 @@ def lloyd(x: np.ndarray, mask: np.ndarray, centres: np.ndarray, max_iter: int = 
         KMeansResult.
     """
     s, n, _ = x.shape
-    xz = np.where(mask[:, :, None], x, 0.0)
+    xz = np.where(rep3(mask), x, 0.0)
     planes64 = tuple(np.ascontiguousarray(xz[:, :, d]) for d in range(3))
     c_all = np.where(np.isfinite(centres), centres, 0.0).astype(np.float64)
     labels = np.full((s, n), -1, dtype=np.int64)
@@ -255,7 +257,7 @@ def kmeans_batched(
 ) -> KMeansResult:
     """k-means++ seeded Lloyd K-means over every series at once (see :func:`lloyd`)."""
     rng = np.random.default_rng(seed)
-    init = kmeanspp_init(np.where(mask[:, :, None], x, 0.0), mask, k, rng)
+    init = kmeanspp_init(np.where(rep3(mask), x, 0.0), mask, k, rng)
     return lloyd(x, mask, init, max_iter=max_iter, tol=tol, float32=float32)
 
 

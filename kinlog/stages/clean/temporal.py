@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinlog.stages.clean.arrays import finite3, nan_median_few, nan_median_last, norm3
+from kinlog.stages.clean.arrays import finite3, nan_median_few, nan_median_last, norm3, rep3
 from kinlog.stages.clean.params import VelocityParams
 
 
@@ -26,7 +26,7 @@ def temporal_reference(pos: np.ndarray, ok: np.ndarray, t_ns: np.ndarray, window
     n, j, _ = pos.shape
     if window <= 2:
         return _temporal_reference_small(pos, ok, t_ns, window)
-    p = np.where(ok[:, :, None], pos, np.nan)
+    p = np.where(rep3(ok), pos, np.nan)
     t = t_ns.astype(np.float64) * 1e-9
     shifts = [s for s in range(-window, window + 1) if s != 0]
     gaps = np.full((n, j), np.inf)
@@ -56,7 +56,7 @@ def _temporal_reference_small(pos: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
     n, j, _ = pos.shape
     w = window
     fin = ok & finite3(pos)
-    fin3 = fin[:, :, None]
+    fin3 = rep3(fin)
     z = np.zeros((n + 2 * w, j, 3))
     np.copyto(z[w:w + n], pos, where=fin3)
     nanp = np.full((n + 2 * w, j, 3), np.nan)
@@ -83,7 +83,7 @@ def _temporal_reference_small(pos: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
         np.fmin(lo, nanp[sl], out=lo)
         g = np.where(okp[sl], np.abs(tp[sl] - t)[:, None], np.inf)
         np.minimum(gaps, g, out=gaps)
-    cc = c[:, :, None]
+    cc = rep3(c)
     with np.errstate(invalid="ignore", divide="ignore"):
         ref = np.where(cc >= 3, (tot - hi - lo) / np.maximum(cc - 2, 1), tot / np.maximum(cc, 1))
     ref[c == 0] = np.nan
