@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,14 @@ from kinlog.report.build import METHODS, Report
 from kinlog.report.reference_view import bland_altman_figure
 
 
+DPI = 110
+# zlib level of the PNGs: 3 writes them about twice as fast as PIL's default 6 for a few per
+# cent more bytes (line plots on white compress well at any level)
+PNG_COMPRESS_LEVEL = 3
+
+
 def _plt() -> Any:
+    """matplotlib.pyplot on the Agg backend (``reference_view``'s figure uses it)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -31,10 +39,30 @@ def _plt() -> Any:
     return plt
 
 
+def _figure(width_in: float, height_in: float) -> Any:
+    """A matplotlib Figure on its own Agg canvas: no pyplot, no figure manager to create and close."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def _save(fig: Any, path: Path) -> None:
+    """Draw ``fig`` once on its Agg canvas and write it as an RGB PNG (atomically)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image, PngImagePlugin
+
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    canvas.draw()
+    image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", f"Matplotlib version{sys.modules['matplotlib'].__version__}, https://matplotlib.org/")
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    _plt().close(fig)
+        image.convert("RGB").save(tmp, format="png", compress_level=PNG_COMPRESS_LEVEL, pnginfo=info, dpi=(DPI, DPI))
+    if "matplotlib.pyplot" in sys.modules:  # a pyplot figure (reference_view) is released
+        sys.modules["matplotlib.pyplot"].close(fig)
 
 
 def _t(t_ns: np.ndarray, t0: int) -> np.ndarray:
@@ -75,29 +103,66 @@ def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS) ->
     return t[idx], out_y
 
 
-def knee_angle_figure(rep: Report, path: Path) -> bool:
+# The fixed layout, in inches (it replaces tight_layout, which lays every text out and draws
+# the figure once more to measure them): y tick labels of up to 4 characters at 10 pt
+# ("-150", "17.5"), the y label beside them, the x tick labels and the x label below.
+_LEFT_IN, _RIGHT_IN = 0.85, 0.2
+_YLABEL_IN = 0.56  # the (rotated) y label's right edge, left of the axes
+_XLABEL_IN = 0.26  # the x label's top, below the axes
+_TITLE_PAD_PT = 4.0
+
+
+def _panels(fig: Any, n: int, top_in: float, bottom_in: float, gap_in: float) -> list[Any]:
+    """``n`` axes stacked in ``fig`` (sharing x) within fixed margins (inches), their y and x
+    labels' places fixed too: nothing is placed from the extents of drawn texts."""
+    w, h = fig.get_size_inches()
+    panel_h = (h - top_in - bottom_in - gap_in * (n - 1)) / n
+    fig.subplots_adjust(left=_LEFT_IN / w, right=1 - _RIGHT_IN / w, top=1 - top_in / h, bottom=bottom_in / h,
+                        hspace=gap_in / panel_h)
+    axes = list(fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0])
+    for ax in axes:
+        ax.yaxis.set_label_coords(-_YLABEL_IN / (w - _LEFT_IN - _RIGHT_IN), 0.5)
+        ax.grid(alpha=0.3)
+    axes[-1].xaxis.set_label_coords(0.5, -_XLABEL_IN / panel_h)
+    return axes
+
+
+def _title(ax: Any, text: str, fontsize: float = 9) -> None:
+    ax.set_title(text, fontsize=fontsize, loc="left", y=1.0, pad=_TITLE_PAD_PT)  # y given: not auto-placed
+
+
+def _write(fig: Any | None, path: Path) -> bool:
+    if fig is None:
+        return False
+    _save(fig, path)
+    return True
+
+
+def knee_angle_plot(rep: Report) -> Any | None:
+    """The knee-flexion figure (a matplotlib Figure, not drawn), or None without series."""
     ref = rep.data["session"].get("reference")
     panels = [(f"{ref} initial data", f"{ref}/initial")] + [(m, m) for m in METHODS] + [("truth", "truth")]
     panels = [(title, key) for title, key in panels if key in rep.series]
     if not panels:
-        return False
-    plt = _plt()
+        return None
     t0 = min(int(rep.series[k].t_ns[0]) for _, k in panels if len(rep.series[k].t_ns))
-    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 1.9 * len(panels) + 0.6), sharex=True, squeeze=False)
-    for ax, (title, key) in zip(axes[:, 0], panels, strict=True):
+    fig = _figure(9, 1.9 * len(panels) + 0.6)
+    axes = _panels(fig, len(panels), top_in=0.62, bottom_in=0.55, gap_in=0.42)
+    for ax, (title, key) in zip(axes, panels, strict=True):
         s = rep.series[key]
         ax.plot(*envelope(_t(s.t_ns, t0), s.knee_flexion_left_deg if s.knee_flexion_left_deg is not None
                           else 180.0 - s.knee_left_deg), lw=0.9)
         per = _periodicity(rep, key)
-        ax.set_title(title + (f"  (periodicity {per:.2f})" if per is not None else ""), fontsize=9, loc="left")
+        _title(ax, title + (f"  (periodicity {per:.2f})" if per is not None else ""))
         ax.set_ylabel("flexion (deg)")
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("time (s)")
+    axes[-1].set_xlabel("time (s)")
     fig.suptitle("Left knee flexion during walking (clinical: 0 deg = straight, flexion +; cf. paper Fig. 4)",
-                 fontsize=10)
-    fig.tight_layout()
-    _save(fig, path)
-    return True
+                 fontsize=10, y=1 - 0.12 / fig.get_size_inches()[1], va="top")
+    return fig
+
+
+def knee_angle_figure(rep: Report, path: Path) -> bool:
+    return _write(knee_angle_plot(rep), path)
 
 
 def _periodicity(rep: Report, key: str) -> float | None:
@@ -111,13 +176,15 @@ def _periodicity(rep: Report, key: str) -> float | None:
     return ((e.get("gait") or {}).get("knee_periodicity") or {}).get("left")
 
 
-def bone_spread_figure(rep: Report, path: Path) -> bool:
+def bone_spread_plot(rep: Report) -> Any | None:
+    """The grouped bars of the Table I bones' spread per method, or None without them."""
     bones = rep.data["session"].get("table1_bones", [])
     methods = [m for m in METHODS if isinstance(rep.data["methods"].get(m, {}).get("bone_length_std_m"), dict)]
     if not bones or not methods:
-        return False
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(10, 4.2))
+        return None
+    # 11 in: each bone's two-line label ("SpineShoulder-" / "ShoulderRight") clears its neighbours
+    fig = _figure(11, 4.2)
+    (ax,) = _panels(fig, 1, top_in=0.45, bottom_in=0.55, gap_in=0.0)
     width = 0.8 / len(methods)
     x = np.arange(len(bones))
     for i, m in enumerate(methods):
@@ -125,38 +192,51 @@ def bone_spread_figure(rep: Report, path: Path) -> bool:
         v = np.array([d.get(b) if d.get(b) is not None else np.nan for b in bones], dtype=float) * 100
         ax.bar(x + (i - (len(methods) - 1) / 2) * width, v, width, label=m)
     ax.set_xticks(x, [b.replace("-", "-\n") for b in bones], fontsize=7)
+    ax.set_xlim(-0.5, len(bones) - 0.5)
     ax.set_ylabel("std of bone length (cm)")
-    ax.set_title("Bone-length spread per method (Table I bones)", fontsize=10)
-    ax.legend(fontsize=8)
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    _save(fig, path)
-    return True
+    ax.grid(axis="x", visible=False)
+    _title(ax, "Bone-length spread per method (Table I bones)", fontsize=10)
+    # the legend above the axes, right (a fixed place: "best" tries every place against every bar)
+    ax.legend(fontsize=8, ncol=len(methods), loc="lower right", bbox_to_anchor=(1.0, 1.0), frameon=False,
+              borderaxespad=0.1, handlelength=1.2, columnspacing=1.2)
+    return fig
 
 
-def weights_figure(rep: Report, path: Path) -> bool:
+def bone_spread_figure(rep: Report, path: Path) -> bool:
+    return _write(bone_spread_plot(rep), path)
+
+
+def weights_plot(rep: Report) -> Any | None:
+    """The kinlog fusion's weights over time (mean over joints; left knee), or None without weights."""
     lines = weight_lines(rep.weights, rep.joint_set, rep.extra)
     if lines is None:
-        return False
+        return None
     t_ns, sensors, mean, knee = lines
-    plt = _plt()
     t = _t(t_ns, int(t_ns[0]))
-    fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    ncol = min(8, len(sensors))
+    legend_rows = -(-len(sensors) // ncol)
+    fig = _figure(9, 4.8 + 0.2 * legend_rows)
+    axes = _panels(fig, 2, top_in=0.42 + 0.2 * legend_rows, bottom_in=0.55, gap_in=0.42)
     for i, s in enumerate(sensors):
         axes[0].plot(*envelope(t, mean[:, i]), lw=0.8, label=s)
         if knee is not None:
             axes[1].plot(*envelope(t, knee[:, i]), lw=0.8, label=s)
-    axes[0].set_title("kinlog fusion: mean weight of each sensor over the joints it contributes",
-                      fontsize=9, loc="left")
-    axes[1].set_title("weight of each sensor for the left knee", fontsize=9, loc="left")
+    _title(axes[0], "kinlog fusion: mean weight of each sensor over the joints it contributes")
+    _title(axes[1], "weight of each sensor for the left knee")
     for ax in axes:
         ax.set_ylabel("weight")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=min(5, len(sensors)))
     axes[1].set_xlabel("time (s)")
-    fig.tight_layout()
-    _save(fig, path)
-    return True
+    # one legend for both panels (a sensor has the same colour in both), in a strip at the top
+    w, h = fig.get_size_inches()
+    legend = fig.legend(*axes[0].get_legend_handles_labels(), fontsize=8, ncol=ncol, loc="upper right",
+                        bbox_to_anchor=(1 - _RIGHT_IN / w, 1 - 0.04 / h), frameon=False)
+    for handle in legend.legend_handles:
+        handle.set_linewidth(2.0)
+    return fig
+
+
+def weights_figure(rep: Report, path: Path) -> bool:
+    return _write(weights_plot(rep), path)
 
 
 FIGURES = {
