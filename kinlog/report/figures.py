@@ -185,14 +185,22 @@ def bone_spread_plot(rep: Report) -> Any | None:
     # 11 in: each bone's two-line label ("SpineShoulder-" / "ShoulderRight") clears its neighbours
     fig = _figure(11, 4.2)
     (ax,) = _panels(fig, 1, top_in=0.45, bottom_in=0.55, gap_in=0.0)
+    from matplotlib.collections import PolyCollection
+
     width = 0.8 / len(methods)
     x = np.arange(len(bones))
+    top = 0.0
     for i, m in enumerate(methods):
         d = rep.data["methods"][m]["bone_length_std_m"]
         v = np.array([d.get(b) if d.get(b) is not None else np.nan for b in bones], dtype=float) * 100
-        ax.bar(x + (i - (len(methods) - 1) / 2) * width, v, width, label=m)
+        # one collection of bars per method (ax.bar makes a patch of each, a tenth of the figure's cost)
+        left = x + (i - len(methods) / 2) * width
+        bars = [[(a, 0.0), (a + width, 0.0), (a + width, h), (a, h)] for a, h in zip(left, v, strict=True) if h > 0]
+        ax.add_collection(PolyCollection(bars, facecolors=f"C{i}", edgecolors="none", label=m))
+        top = max(top, float(np.nanmax(v, initial=0.0)))
     ax.set_xticks(x, [b.replace("-", "-\n") for b in bones], fontsize=7)
     ax.set_xlim(-0.5, len(bones) - 0.5)
+    ax.set_ylim(0.0, 1.05 * top if top > 0 else 1.0)
     ax.set_ylabel("std of bone length (cm)")
     ax.grid(axis="x", visible=False)
     _title(ax, "Bone-length spread per method (Table I bones)", fontsize=10)
