@@ -7,6 +7,10 @@
   for the left knee);
 - ``report_bland_altman.png`` (with a reference): Bland-Altman plots per gait parameter
   (``kinlog.report.reference_view``).
+
+Drawn for little CPU: matplotlib Figures on their own Agg canvas (no pyplot), a fixed layout in
+inches (no tight_layout), legends in fixed places, one draw per figure, RGB PNGs at a low zlib
+level; a series longer than two points per pixel column is drawn as the band of its extremes.
 """
 
 from __future__ import annotations
@@ -21,7 +25,6 @@ from kinlog.io.atomic import atomic_path
 from kinlog.metrics.weights import weight_lines
 from kinlog.report.build import METHODS, Report
 from kinlog.report.reference_view import bland_altman_figure
-
 
 DPI = 110
 # zlib level of the PNGs: 3 writes them about twice as fast as PIL's default 6 for a few per
@@ -69,9 +72,9 @@ def _t(t_ns: np.ndarray, t0: int) -> np.ndarray:
     return (np.asarray(t_ns, dtype=np.int64) - t0) / 1e9
 
 
-# A line of more points than this is drawn from its envelope: a 9-inch panel at 110 dpi is
-# ~1000 pixels wide, so 2 x 2000 points keep every pixel column's extremes. Shorter series
-# (2 min 13 s at 30 Hz) are drawn as they are, point for point.
+# ``envelope``'s default bound (and the chunked report's ``Decimator``'s): 2 x 2000 points keep
+# the extremes of every pixel column of a 9-inch panel at 110 dpi twice over. The figures draw
+# at most one minimum and one maximum per pixel column of their axes (``_trace``).
 MAX_LINE_POINTS = 4000
 
 
@@ -127,6 +130,26 @@ def _panels(fig: Any, n: int, top_in: float, bottom_in: float, gap_in: float) ->
     return axes
 
 
+def _trace(ax: Any, t: np.ndarray, y: np.ndarray, color: str, lw: float, label: str | None = None) -> None:
+    """A series in ``ax``: its line when it has at most two points per pixel column of the axes;
+    otherwise the band between the smallest and the largest value of each column's samples
+    (``envelope``), outlined at the line's width: the pixels a line of every sample covers, for
+    a fraction of the work (Agg strokes a zig-zag of thousands of segments slowly and leaves
+    faint gaps between the columns). NaN leaves a gap either way.
+
+    t float64 (n,) s ascending, y float64 (n,).
+    """
+    bbox = ax.get_position()
+    columns = int(bbox.width * ax.get_figure().get_size_inches()[0] * DPI)
+    if len(t) <= 2 * columns:
+        ax.plot(t, y, color=color, lw=lw, label=label)
+        return
+    et, ey = envelope(t, y, 2 * columns)
+    pairs = ey.reshape(-1, 2)  # each bucket's two extremes, in time order
+    ax.fill_between(et.reshape(-1, 2).mean(axis=1), pairs.min(axis=1), pairs.max(axis=1), facecolor=color,
+                    edgecolor=color, lw=lw, label=label, zorder=2)  # a line's zorder: above the grid
+
+
 def _title(ax: Any, text: str, fontsize: float = 9) -> None:
     ax.set_title(text, fontsize=fontsize, loc="left", y=1.0, pad=_TITLE_PAD_PT)  # y given: not auto-placed
 
@@ -150,8 +173,8 @@ def knee_angle_plot(rep: Report) -> Any | None:
     axes = _panels(fig, len(panels), top_in=0.62, bottom_in=0.55, gap_in=0.42)
     for ax, (title, key) in zip(axes, panels, strict=True):
         s = rep.series[key]
-        ax.plot(*envelope(_t(s.t_ns, t0), s.knee_flexion_left_deg if s.knee_flexion_left_deg is not None
-                          else 180.0 - s.knee_left_deg), lw=0.9)
+        flexion = s.knee_flexion_left_deg if s.knee_flexion_left_deg is not None else 180.0 - s.knee_left_deg
+        _trace(ax, _t(s.t_ns, t0), flexion, "C0", 0.9)
         per = _periodicity(rep, key)
         _title(ax, title + (f"  (periodicity {per:.2f})" if per is not None else ""))
         ax.set_ylabel("flexion (deg)")
@@ -226,9 +249,9 @@ def weights_plot(rep: Report) -> Any | None:
     fig = _figure(9, 4.8 + 0.2 * legend_rows)
     axes = _panels(fig, 2, top_in=0.42 + 0.2 * legend_rows, bottom_in=0.55, gap_in=0.42)
     for i, s in enumerate(sensors):
-        axes[0].plot(*envelope(t, mean[:, i]), lw=0.8, label=s)
+        _trace(axes[0], t, mean[:, i], f"C{i}", 0.8, s)
         if knee is not None:
-            axes[1].plot(*envelope(t, knee[:, i]), lw=0.8, label=s)
+            _trace(axes[1], t, knee[:, i], f"C{i}", 0.8, s)
     _title(axes[0], "kinlog fusion: mean weight of each sensor over the joints it contributes")
     _title(axes[1], "weight of each sensor for the left knee")
     for ax in axes:
