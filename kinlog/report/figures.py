@@ -201,6 +201,8 @@ def _periodicity(rep: Report, key: str) -> float | None:
 
 def bone_spread_plot(rep: Report) -> Any | None:
     """The grouped bars of the Table I bones' spread per method, or None without them."""
+    from matplotlib.collections import PolyCollection
+
     bones = rep.data["session"].get("table1_bones", [])
     methods = [m for m in METHODS if isinstance(rep.data["methods"].get(m, {}).get("bone_length_std_m"), dict)]
     if not bones or not methods:
@@ -208,8 +210,6 @@ def bone_spread_plot(rep: Report) -> Any | None:
     # 11 in: each bone's two-line label ("SpineShoulder-" / "ShoulderRight") clears its neighbours
     fig = _figure(11, 4.2)
     (ax,) = _panels(fig, 1, top_in=0.45, bottom_in=0.55, gap_in=0.0)
-    from matplotlib.collections import PolyCollection
-
     width = 0.8 / len(methods)
     x = np.arange(len(bones))
     top = 0.0
