@@ -21,10 +21,11 @@ CHUNK_S = 120.0  # = ReportOptions.chunk_s's default (kinlog.pipeline.config)
 
 
 def write_report(session_dir: str | Path, *, figures: bool = True, rrd: bool = True, pipeline: str = "",
-                 reference: Any = None, reference_options: Any = None, chunk_s: float = CHUNK_S) -> dict[str, Any]:
+                 reference: Any = None, reference_options: Any = None, chunk_s: float = CHUNK_S,
+                 workers: int | None = None) -> dict[str, Any]:
     """Compute the report of ``session_dir`` and write its files there.
 
-    ``reference`` / ``reference_options`` / ``chunk_s``: see ``build_report`` and ``kinlog.report.reference``.
+    ``reference`` / ``reference_options`` / ``chunk_s`` / ``workers``: see ``build_report`` and ``kinlog.report.reference``.
 
     Returns a small summary: {"report_json", "report_md", "report_rrd" (or None), "figures":
     [file names], "missing": [what was missing]}.
@@ -37,7 +38,7 @@ def write_report(session_dir: str | Path, *, figures: bool = True, rrd: bool = T
 
     sdir = Path(session_dir)
     rep = build_report(sdir, pipeline=pipeline, reference=reference, reference_options=reference_options,
-                       chunk_s=chunk_s)
+                       chunk_s=chunk_s, workers=workers)
     figs: dict[str, str] = {}
     if figures:
         from kinlog.report.figures import write_figures

@@ -460,13 +460,16 @@ def _settings(sess: _Session, nulls: _Nulls) -> _Settings:
 
 
 def build_report(session_dir: str | Path, *, pipeline: str = "", reference: ReferenceSeries | None = None,
-                 reference_options: ReferenceOptions | None = None, chunk_s: float = 0.0) -> Report:
+                 reference_options: ReferenceOptions | None = None, chunk_s: float = 0.0,
+                 workers: int | None = None) -> Report:
     """Compute the whole report of a session folder (nothing is written).
 
     ``reference``: an external reference skeleton to compare against (default: the session's
     reference.mcap, if any; see ``kinlog.report.reference``). ``chunk_s``: a session longer
     than this many seconds is read and measured a chunk at a time (``kinlog.report.chunked``:
-    memory independent of its length; no reference section); 0 = always whole.
+    memory independent of its length; no reference section); 0 = always whole. ``workers``:
+    processes measuring those chunks (``kinlog.report.workers.report_workers``: default 2 on
+    2+ cores outside a worker process, env ``KINLOG_REPORT_WORKERS``; the same report as 1).
 
     Raises:
         InputError: ``session_dir`` is not a folder, or it holds none of the stage files.
@@ -482,7 +485,7 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
         if len(plan(sdir, chunk_s)) > 1:
             from kinlog.report.chunked_build import build_chunked
 
-            return build_chunked(sdir, chunk_s, pipeline=pipeline)
+            return build_chunked(sdir, chunk_s, pipeline=pipeline, workers=workers)
     sess = _load(sdir)
     nulls = _Nulls()
     rep = Report(data={}, session_id=sess.session_id, session_dir=sdir, weights=sess.weights)

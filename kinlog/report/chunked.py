@@ -32,7 +32,7 @@ from kinlog.io import Recording, read_calibrations, read_fused, read_skeletons, 
 from kinlog.layout import ALIGNED, ALIGNED_INITIAL, BASELINES, CLEAN, CLEAN_INITIAL, FUSED, RAW
 from kinlog.metrics import truth as tm
 from kinlog.metrics.gait import gait
-from kinlog.report.decimate import Decimator
+from kinlog.report.decimate import MAX_LINE_POINTS, Decimator
 from kinlog.report.series_acc import SeriesAcc
 from kinlog.stages.chunks import FAR_CLOCKS_S, Chunk, plan_chunks
 from kinlog.types import Skeletons, Truth
@@ -225,8 +225,10 @@ class Stamps:
         return np.concatenate(self.clean[s]) if s in self.clean else None
 
 
-def weights_decimator(win: Windows, chunk: Chunk, dec: Decimator | None, js: Any) -> Decimator | None:
-    """Add a window's fusion weights (``build.weight_lines_of`` of its core) to ``dec``."""
+def weights_decimator(win: Windows, chunk: Chunk, dec: Decimator | None, js: Any,
+                      max_points: int = MAX_LINE_POINTS) -> Decimator | None:
+    """Add a window's fusion weights (``build.weight_lines_of`` of its core) to ``dec`` (made
+    with ``max_points`` when None)."""
     from kinlog.metrics.weights import weight_lines_of
     from kinlog.types import FusionWeights
 
@@ -241,7 +243,7 @@ def weights_decimator(win: Windows, chunk: Chunk, dec: Decimator | None, js: Any
     if knee is not None:
         vals.update({f"knee:{s}": knee[:, i] for i, s in enumerate(sensors)})
     if dec is None:
-        dec = Decimator(list(vals))
+        dec = Decimator(list(vals), max_points)
     dec.add(t, vals)
     return dec
 
@@ -257,12 +259,14 @@ def weight_lines_from(dec: Decimator | None) -> Any:
     return dec.t_ns, sensors, mean, knee
 
 
-def new_acc(name: str, sk: Skeletons | None, accs: dict[str, SeriesAcc]) -> SeriesAcc | None:
-    """The accumulator of ``name`` (made on first sight of its series)."""
+def new_acc(name: str, sk: Skeletons | None, accs: dict[str, SeriesAcc],
+            dec_points: int = MAX_LINE_POINTS) -> SeriesAcc | None:
+    """The accumulator of ``name`` (made on first sight of its series, its decimator of
+    ``dec_points``)."""
     if sk is None:
         return accs.get(name)
     if name not in accs:
-        accs[name] = SeriesAcc(name, sk.joint_set)
+        accs[name] = SeriesAcc(name, sk.joint_set, dec_points=dec_points)
     return accs[name]
 
 

@@ -31,7 +31,7 @@ from kinlog.report.chunked import (
     weight_lines_from,
     weights_decimator,
 )
-from kinlog.report.decimate import Decimator
+from kinlog.report.decimate import MAX_LINE_POINTS, Decimator
 from kinlog.report.reference import stride_table_json
 from kinlog.report.series_acc import join_tables
 from kinlog.stages.chunks import Chunk
@@ -60,6 +60,7 @@ class _State:
     fused_frames: int = 0
     fused_t: list[int] = field(default_factory=list)
     seen: set[str] = field(default_factory=set)  # methods / series that had a file
+    dec_points: int = MAX_LINE_POINTS  # decimators' size (a worker's one-chunk part: sys.maxsize, every point)
 
 
 def _scores(st: _State, s: str, truth: Any, cleaned: Skeletons, reported: np.ndarray) -> None:
@@ -86,7 +87,7 @@ def _sensor_chunk(st: _State, win: Windows, chunk: Chunk, s: str, common: Any) -
     initial = (win.initial or {}).get(s)
     strikes = common if s == st.ref else None
     if initial is not None:
-        acc = new_acc(f"sensors.{s}.initial", initial, st.series)
+        acc = new_acc(f"sensors.{s}.initial", initial, st.series, st.dec_points)
         assert acc is not None
         acc.add(initial, chunk, strikes)
     if cleaned is None:
@@ -97,7 +98,7 @@ def _sensor_chunk(st: _State, win: Windows, chunk: Chunk, s: str, common: Any) -
     got = list(b.outlier_counts(core, rep_core))
     prev = st.outliers.get(s)
     st.outliers[s] = got if prev is None else [prev[0] + got[0], prev[1] + got[1], prev[2] | got[2]]
-    acc = new_acc(f"sensors.{s}.cleaned", cleaned, st.series)
+    acc = new_acc(f"sensors.{s}.cleaned", cleaned, st.series, st.dec_points)
     assert acc is not None
     acc.add(cleaned, chunk, strikes)
     if win.truth is not None and core.n_frames:
@@ -143,7 +144,7 @@ def _method_chunk(st: _State, win: Windows, chunk: Chunk, common: Any, params: d
         if sk is None:
             continue
         st.seen.add(m)
-        acc = new_acc(f"methods.{m}", sk, st.series)
+        acc = new_acc(f"methods.{m}", sk, st.series, st.dec_points)
         assert acc is not None
         acc.add(sk, chunk, common)
         core = core_of(sk, chunk)
@@ -166,7 +167,7 @@ def _truth_chunk(st: _State, win: Windows, chunk: Chunk, common: Any) -> None:
         return
     tsk = Skeletons.from_positions("truth", timeline.t_ns, tm.truth_in_frame(truth, st.ref, timeline.t_ns), st.ref,
                                    timeline.joint_set)
-    acc = new_acc("truth.series", tsk, st.series)
+    acc = new_acc("truth.series", tsk, st.series, st.dec_points)
     assert acc is not None
     acc.add(tsk, chunk, common)
 
@@ -188,7 +189,7 @@ def _chunk(st: _State, win: Windows, chunk: Chunk, sensors: list[str], params: d
         st.fused_frames += len(t)
         if len(t):
             st.fused_t = [st.fused_t[0] if st.fused_t else int(t[0]), int(t[-1])]
-    st.weights = weights_decimator(win, chunk, st.weights, st.js)
+    st.weights = weights_decimator(win, chunk, st.weights, st.js, st.dec_points)
 
 
 def _series_out(st: _State, rep: b.Report, key: str, rep_key: str, nulls: b._Nulls,
@@ -203,8 +204,14 @@ def _series_out(st: _State, rep: b.Report, key: str, rep_key: str, nulls: b._Nul
     return out
 
 
-def build_chunked(sdir: Path, chunk_s: float, *, pipeline: str = "") -> b.Report:
-    """The report of ``sdir`` read a chunk of ``chunk_s`` seconds at a time (see module doc)."""
+def build_chunked(sdir: Path, chunk_s: float, *, pipeline: str = "", workers: int | None = None) -> b.Report:
+    """The report of ``sdir`` read a chunk of ``chunk_s`` seconds at a time (see module doc),
+    the chunks measured in ``workers`` processes (``kinlog.report.workers.report_workers``;
+    the same report as one process, ``kinlog.report.chunked_parts``)."""
+    from kinlog.report.chunked_parts import measure_chunks
+    from kinlog.report.workers import report_workers
+
+    n_workers = report_workers(workers)
     chunks = plan(sdir, chunk_s)
     reader = Reader(sdir)
     sess = b._Session(sdir, reader.missing, [])
@@ -213,8 +220,7 @@ def build_chunked(sdir: Path, chunk_s: float, *, pipeline: str = "") -> b.Report
     sensors = _sensor_names(sdir)
     st = _State()
     calibrations = read_calibrations_once(sdir, reader)
-    for chunk in chunks:
-        _chunk(st, reader.read(chunk), chunk, sensors, params)
+    measure_chunks(st, reader, chunks, sensors, params, n_workers)
     rep = b.Report(data={}, session_id="", session_dir=sdir)
     rep.joint_set = st.js
     if st.weights is not None:

@@ -41,7 +41,7 @@ from kinlog.metrics.gait import (
     toe_offs,
 )
 from kinlog.metrics.gait_events import GaitEvents, StrideTable, stride_table
-from kinlog.report.decimate import Decimator
+from kinlog.report.decimate import MAX_LINE_POINTS, Decimator
 from kinlog.stages.chunks import Chunk
 from kinlog.types import Skeletons
 
@@ -101,6 +101,7 @@ class SeriesAcc:
     sources: Counter[str] = field(default_factory=Counter)
     notes: list[str] = field(default_factory=list)
     dec: Decimator | None = None
+    dec_points: int = MAX_LINE_POINTS  # the decimator's size (a worker's one-chunk part: every point)
 
     def add(self, sk: Skeletons, chunk: Chunk, cycle_strikes: dict[str, np.ndarray] | None = None) -> None:
         """Add the core of ``sk`` (read over ``chunk.window``); ``cycle_strikes``: side -> the
@@ -124,8 +125,34 @@ class SeriesAcc:
                   "knee_right": ka["right"], "step": sw,
                   **{f"bone:{n}": lengths[:, i] for i, n in enumerate(names) if n in t1}}
         if self.dec is None:
-            self.dec = Decimator(list(values))
+            self.dec = Decimator(list(values), self.dec_points)
         self.dec.add(tc, values)
+
+    def merge(self, part: SeriesAcc) -> None:
+        """Fold in ``part``: what ``add`` of the next chunk accumulated from empty (made with
+        ``dec_points`` above that chunk's frames, so its decimator holds every point). Equal bit
+        for bit to that ``add`` on this accumulator: each statistic combines once per chunk as in
+        ``add`` (``Moments.empty() + m`` is ``m``), lists extend in order, the points are added."""
+        if part.bones is not None:
+            if self.bones is None:
+                self.bone_names, self.bones = part.bone_names, part.bones
+            else:
+                self.bones = self.bones + part.bones
+        self.knee, self.step = self.knee + part.knee, self.step + part.step
+        self.n_valid += part.n_valid
+        self.n_joint_frames += part.n_joint_frames
+        self.n_frames += part.n_frames
+        for s in SIDES:
+            self.strikes[s].extend(part.strikes[s])
+            self.rom[s].extend(part.rom[s])
+            self.cycles[s] = self.cycles[s] + part.cycles[s]
+        self.tables.extend(part.tables)
+        self.sources.update(part.sources)
+        self.notes.extend(n for n in part.notes if n not in self.notes)
+        if part.dec is not None:
+            if self.dec is None:
+                self.dec = Decimator(list(part.dec.names), self.dec_points)
+            self.dec.add(part.dec.t_ns, part.dec.values)
 
     def _spread(self, sk: Skeletons, core: slice, names: list[str], lengths: np.ndarray,
                 ka: dict[str, np.ndarray], sw: np.ndarray, axes: BodyAxes) -> None:

@@ -136,7 +136,7 @@ def test_reads_are_bounded_by_the_chunk(session: Path, monkeypatch: pytest.Monke
 
     for name in ("read_skeletons", "read_fused", "read_weights", "read_truth"):
         monkeypatch.setattr(chunked_mod, name, spy(getattr(chunked_mod, name)))
-    build_report(session, chunk_s=CHUNK_S)
+    build_report(session, chunk_s=CHUNK_S, workers=1)  # the spies see this process's reads
     window_s = CHUNK_S * 1.5 + chunked_mod.LEAD_S + chunked_mod.TRAIL_S  # the last core absorbs < half a chunk
     assert largest and max(largest) <= window_s * 30 * 1.05 + 2
     assert max(largest) < DURATION_S * 30 * 0.95
