@@ -153,7 +153,8 @@ def series_metrics(sk: Skeletons, path: str, nulls: _Nulls, *, unusable_bones: s
     strides = stride_table_json(stride_table(sk.t_ns, pos, js, events=events, axes=g.axes), f"{path}.gait.strides",
                                 nulls)
     out = series_json(names, spread, g, strides, path, nulls, unusable_bones)
-    lengths_by_name = {n: lengths[:, i] for i, n in enumerate(names) if n in table1_bones(js)}
+    t1 = set(table1_bones(js))
+    lengths_by_name = {n: lengths[:, i] for i, n in enumerate(names) if n in t1}
     data = SeriesData(path, sk.t_ns, g.knee_angle_deg["left"], g.knee_angle_deg["right"], g.step_width_m,
                       lengths_by_name, knee_flexion(pos, js, "left", axes=g.axes),
                       knee_flexion(pos, js, "right", axes=g.axes))

@@ -86,6 +86,9 @@ class Windows:
     truth: Truth | None = None
 
 
+FILE_NAMES = (RAW, CLEAN, ALIGNED, FUSED, CLEAN_INITIAL, ALIGNED_INITIAL) + tuple(n for n, _, _ in BASELINES.values())
+
+
 class Reader:
     """Reads chunk windows of a session's files; a file that fails once is listed in
     ``missing`` (as the whole-session report lists it) and not read again."""
@@ -95,11 +98,27 @@ class Reader:
         self.missing: list[str] = []
         self.broken: set[str] = set()
         self.fused_method = ""
-        for name in (RAW, CLEAN, ALIGNED, FUSED, CLEAN_INITIAL, ALIGNED_INITIAL) + tuple(
-                n for n, _, _ in BASELINES.values()):
+        self._open: dict[str, Recording] = {}  # each file opened (summary, checks) once, not once per chunk
+        for name in FILE_NAMES:
             if not (sdir / name).exists():
                 self.missing.append(f"{name}: file not found")
                 self.broken.add(name)
+
+    def open_all(self) -> None:
+        """Open every file that opens (a worker forked after this inherits them, checked once);
+        one that fails is left to the first read, which reports it as before."""
+        for name in FILE_NAMES:
+            if name not in self.broken:
+                try:
+                    self.rec(name)
+                except KinlogError:
+                    continue
+
+    def rec(self, name: str) -> Recording:
+        """The session's file ``name``, opened once (raises what ``Recording`` raises)."""
+        if name not in self._open:
+            self._open[name] = Recording(self.sdir / name)
+        return self._open[name]
 
     def _get(self, name: str, what: str, fn: Callable[[], Any]) -> Any:
         if name in self.broken:
@@ -113,26 +132,29 @@ class Reader:
         self.broken.add(name)
         return None
 
+    def _read(self, name: str, fn: Callable[..., Any], *args: Any, window: tuple[int, int]) -> Any:
+        return fn(self.rec(name), *args, window=window)
+
     def read(self, chunk: Chunk) -> Windows:
-        w, p = chunk.window, self.sdir
+        w, r = chunk.window, self._read
         out = Windows()
-        out.clean = self._get(CLEAN, CLEAN, functools.partial(read_skeletons, p / CLEAN, "clean", window=w))
+        out.clean = self._get(CLEAN, CLEAN, functools.partial(r, CLEAN, read_skeletons, "clean", window=w))
         out.initial = self._get(CLEAN_INITIAL, CLEAN_INITIAL,
-                                functools.partial(read_skeletons, p / CLEAN_INITIAL, "clean", window=w))
-        out.aligned = self._get(ALIGNED, ALIGNED, functools.partial(read_skeletons, p / ALIGNED, "aligned", window=w))
+                                functools.partial(r, CLEAN_INITIAL, read_skeletons, "clean", window=w))
+        out.aligned = self._get(ALIGNED, ALIGNED, functools.partial(r, ALIGNED, read_skeletons, "aligned", window=w))
         out.aligned_initial = self._get(ALIGNED_INITIAL, ALIGNED_INITIAL,
-                                        functools.partial(read_skeletons, p / ALIGNED_INITIAL, "aligned", window=w))
-        got = self._get(FUSED, FUSED, functools.partial(read_fused, p / FUSED, window=w))
+                                        functools.partial(r, ALIGNED_INITIAL, read_skeletons, "aligned", window=w))
+        got = self._get(FUSED, FUSED, functools.partial(r, FUSED, read_fused, window=w))
         if got is not None:
             out.fused, self.fused_method = got[0], got[1]
         if out.fused is not None and out.fused.n_frames:  # read_weights of no message fails to decode
             out.weights = self._get(FUSED + "#weights", f"{FUSED} /fused/weights",
-                                    functools.partial(read_weights, p / FUSED, window=w))
+                                    functools.partial(r, FUSED, read_weights, window=w))
         for m, (name, _, _) in BASELINES.items():
-            got = self._get(name, name, functools.partial(read_fused, p / name, window=w))
+            got = self._get(name, name, functools.partial(r, name, read_fused, window=w))
             if got is not None:
                 out.baselines[m] = got[0]
-        out.truth = self._get(RAW + "#truth", f"{RAW} /truth", functools.partial(read_truth, p / RAW, window=w))
+        out.truth = self._get(RAW + "#truth", f"{RAW} /truth", functools.partial(r, RAW, read_truth, window=w))
         return out
 
 
@@ -273,4 +295,4 @@ def new_acc(name: str, sk: Skeletons | None, accs: dict[str, SeriesAcc],
 def read_calibrations_once(sdir: Path, reader: Reader) -> Any:
     """The calibrations of aligned.mcap (small; read whole), None when unreadable."""
     return reader._get(ALIGNED + "#calibration", f"{ALIGNED} /calibration",
-                       functools.partial(read_calibrations, sdir / ALIGNED))
+                       lambda: read_calibrations(reader.rec(ALIGNED)))

@@ -134,6 +134,7 @@ def measure_chunks(st: _State, reader: Reader, chunks: list[Chunk], sensors: lis
             _chunk(st, reader.read(chunk), chunk, sensors, params)
         return
 
+    reader.open_all()  # checked here once, not in each worker
     one = functools.partial(_worker_part, reader, chunks, sensors, params)
     for k, part in enumerate(ordered_map(one, len(chunks), workers)):
         if not _exact(st, reader, part):
