@@ -25,7 +25,8 @@ def write_report(session_dir: str | Path, *, figures: bool = True, rrd: bool = T
                  workers: int | None = None) -> dict[str, Any]:
     """Compute the report of ``session_dir`` and write its files there.
 
-    ``reference`` / ``reference_options`` / ``chunk_s`` / ``workers``: see ``build_report`` and ``kinlog.report.reference``.
+    ``reference`` / ``reference_options`` / ``chunk_s`` / ``workers``: see ``build_report`` and
+    ``kinlog.report.reference``.
 
     Returns a small summary: {"report_json", "report_md", "report_rrd" (or None), "figures":
     [file names], "missing": [what was missing]}.

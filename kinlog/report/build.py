@@ -47,7 +47,7 @@ from kinlog.joints import JointSet
 from kinlog.layout import ALIGNED, ALIGNED_INITIAL, BASELINES, CLEAN, CLEAN_INITIAL, FUSED, RAW
 from kinlog.metrics import truth as tm
 from kinlog.metrics.bones import bone_lengths, bone_table, nanstd, table1_bones
-from kinlog.metrics.gait import GaitResult, gait, knee_flexion, toe_offs
+from kinlog.metrics.gait import GaitResult, body_axes, gait, heel_strikes, knee_flexion, toe_offs
 from kinlog.metrics.gait_events import GaitEvents, stride_table
 from kinlog.metrics.loo import leave_one_out
 from kinlog.metrics.reference import ReferenceSeries
@@ -651,10 +651,18 @@ def _common_strikes(fused: Mapping[str, Skeletons | None]) -> dict[str, np.ndarr
         sk = fused.get(m)
         if sk is None:
             continue
-        g = gait(sk.t_ns, _masked(sk), sk.joint_set)
-        if all(len(v) >= 4 for v in g.heel_strikes_ns.values()):
-            return g.heel_strikes_ns
+        hs = heel_strikes_of(sk)
+        if all(len(v) >= 4 for v in hs.values()):
+            return hs
     return None
+
+
+def heel_strikes_of(sk: Skeletons) -> dict[str, np.ndarray]:
+    """side -> heel strikes (int64 ns) of a series: ``gait(...).heel_strikes_ns`` without the
+    other gait measures (the same axes and calls)."""
+    pos = _masked(sk)
+    axes = body_axes(pos, sk.joint_set)
+    return {side: heel_strikes(sk.t_ns, pos, sk.joint_set, side, axes=axes) for side in ("left", "right")}
 
 
 def _rmse_vs_truth(truth: Truth, sk: Skeletons, clock_sensor: str, frame: str, path: str, nulls: _Nulls,

@@ -31,7 +31,7 @@ from kinlog.errors import InputError, KinlogError
 from kinlog.io import Recording, read_calibrations, read_fused, read_skeletons, read_truth, read_weights
 from kinlog.layout import ALIGNED, ALIGNED_INITIAL, BASELINES, CLEAN, CLEAN_INITIAL, FUSED, RAW
 from kinlog.metrics import truth as tm
-from kinlog.metrics.gait import gait
+from kinlog.report.build import heel_strikes_of
 from kinlog.report.decimate import MAX_LINE_POINTS, Decimator
 from kinlog.report.series_acc import SeriesAcc
 from kinlog.stages.chunks import FAR_CLOCKS_S, Chunk, plan_chunks
@@ -175,9 +175,9 @@ def common_strikes(win: Windows) -> dict[str, np.ndarray] | None:
     for sk in (win.fused, win.baselines.get("RO+AF"), win.baselines.get("RO+AWF")):
         if sk is None or sk.n_frames == 0:
             continue
-        g = gait(sk.t_ns, np.where(sk.valid[..., None], sk.positions, np.nan), sk.joint_set)
-        if all(len(v) >= 4 for v in g.heel_strikes_ns.values()):
-            return g.heel_strikes_ns
+        hs = heel_strikes_of(sk)
+        if all(len(v) >= 4 for v in hs.values()):
+            return hs
     return None
 
 
@@ -193,6 +193,11 @@ class SquareSum:
         v = v[np.isfinite(v)]
         self.s += float((v**2).sum())
         self.n += int(v.size)
+
+    def merge(self, other: SquareSum) -> None:
+        """Add ``other``'s sum and count (as ``add`` of its values would, up to the order of the sum)."""
+        self.s += other.s
+        self.n += other.n
 
     def rms(self) -> float:
         return float(np.sqrt(self.s / self.n)) if self.n else float("nan")

@@ -24,7 +24,7 @@ import sys
 from dataclasses import dataclass
 from typing import Any
 
-from kinlog.report.chunked import Reader
+from kinlog.report.chunked import Reader, SquareSum
 from kinlog.report.chunked_build import _chunk, _State
 from kinlog.report.decimate import Decimator
 from kinlog.report.workers import ordered_map
@@ -85,9 +85,8 @@ def fold(st: _State, p: _State) -> None:
     for s, o in p.outliers.items():
         prev = st.outliers.get(s)
         st.outliers[s] = o if prev is None else [prev[0] + o[0], prev[1] + o[1], prev[2] | o[2]]
-    for key, acc in p.rmse.items():
-        mine = st.rmse.setdefault(key, type(acc)())
-        mine.s, mine.n = mine.s + acc.s, mine.n + acc.n
+    for key, sq in p.rmse.items():
+        st.rmse.setdefault(key, SquareSum()).merge(sq)
     for key, why in p.rmse_null.items():
         st.rmse_null.setdefault(key, why)
     for s, sc in p.scores.items():
@@ -96,10 +95,9 @@ def fold(st: _State, p: _State) -> None:
     for s, why in p.score_null.items():
         st.score_null.setdefault(s, why)
     for m, sums in p.loo.items():
-        mine_m = st.loo.setdefault(m, {})
-        for s, acc in sums.items():
-            mine = mine_m.setdefault(s, type(acc)())
-            mine.s, mine.n = mine.s + acc.s, mine.n + acc.n
+        mine = st.loo.setdefault(m, {})
+        for s, sq in sums.items():
+            mine.setdefault(s, SquareSum()).merge(sq)
     for m, whys in p.loo_why.items():
         for s, why in whys.items():
             st.loo_why.setdefault(m, {}).setdefault(s, why)

@@ -18,9 +18,8 @@ import numpy as np
 import pytest
 
 from kinlog.errors import KinlogError, ParameterError
-from kinlog.report import build_report
+from kinlog.report import build_report, chunked_parts
 from kinlog.report import chunked as chunked_mod
-from kinlog.report import chunked_parts
 from kinlog.report.workers import WORKERS_ENV, ordered_map, report_workers
 
 CHUNK_S = 8.0
