@@ -47,7 +47,7 @@ from kinlog.joints import JointSet
 from kinlog.layout import ALIGNED, ALIGNED_INITIAL, BASELINES, CLEAN, CLEAN_INITIAL, FUSED, RAW
 from kinlog.metrics import truth as tm
 from kinlog.metrics.bones import bone_lengths, bone_table, nanstd, table1_bones
-from kinlog.metrics.gait import GaitResult, gait, knee_flexion, toe_offs
+from kinlog.metrics.gait import GaitResult, body_axes, gait, heel_strikes, knee_flexion, toe_offs
 from kinlog.metrics.gait_events import GaitEvents, stride_table
 from kinlog.metrics.loo import leave_one_out
 from kinlog.metrics.reference import ReferenceSeries
@@ -153,7 +153,8 @@ def series_metrics(sk: Skeletons, path: str, nulls: _Nulls, *, unusable_bones: s
     strides = stride_table_json(stride_table(sk.t_ns, pos, js, events=events, axes=g.axes), f"{path}.gait.strides",
                                 nulls)
     out = series_json(names, spread, g, strides, path, nulls, unusable_bones)
-    lengths_by_name = {n: lengths[:, i] for i, n in enumerate(names) if n in table1_bones(js)}
+    t1 = set(table1_bones(js))
+    lengths_by_name = {n: lengths[:, i] for i, n in enumerate(names) if n in t1}
     data = SeriesData(path, sk.t_ns, g.knee_angle_deg["left"], g.knee_angle_deg["right"], g.step_width_m,
                       lengths_by_name, knee_flexion(pos, js, "left", axes=g.axes),
                       knee_flexion(pos, js, "right", axes=g.axes))
@@ -471,13 +472,16 @@ def _settings(sess: _Session, nulls: _Nulls) -> _Settings:
 
 
 def build_report(session_dir: str | Path, *, pipeline: str = "", reference: ReferenceSeries | None = None,
-                 reference_options: ReferenceOptions | None = None, chunk_s: float = 0.0) -> Report:
+                 reference_options: ReferenceOptions | None = None, chunk_s: float = 0.0,
+                 workers: int | None = None) -> Report:
     """Compute the whole report of a session folder (nothing is written).
 
     ``reference``: an external reference skeleton to compare against (default: the session's
     reference.mcap, if any; see ``kinlog.report.reference``). ``chunk_s``: a session longer
     than this many seconds is read and measured a chunk at a time (``kinlog.report.chunked``:
-    memory independent of its length; no reference section); 0 = always whole.
+    memory independent of its length; no reference section); 0 = always whole. ``workers``:
+    processes measuring those chunks (``kinlog.report.workers.report_workers``: default 2 on
+    2+ cores outside a worker process, env ``KINLOG_REPORT_WORKERS``; the same report as 1).
 
     Raises:
         InputError: ``session_dir`` is not a folder, or it holds none of the stage files.
@@ -493,7 +497,7 @@ def build_report(session_dir: str | Path, *, pipeline: str = "", reference: Refe
         if len(plan(sdir, chunk_s)) > 1:
             from kinlog.report.chunked_build import build_chunked
 
-            return build_chunked(sdir, chunk_s, pipeline=pipeline)
+            return build_chunked(sdir, chunk_s, pipeline=pipeline, workers=workers)
     sess = _load(sdir)
     nulls = _Nulls()
     rep = Report(data={}, session_id=sess.session_id, session_dir=sdir, weights=sess.weights)
@@ -658,10 +662,18 @@ def _common_strikes(fused: Mapping[str, Skeletons | None]) -> dict[str, np.ndarr
         sk = fused.get(m)
         if sk is None:
             continue
-        g = gait(sk.t_ns, _masked(sk), sk.joint_set)
-        if all(len(v) >= 4 for v in g.heel_strikes_ns.values()):
-            return g.heel_strikes_ns
+        hs = heel_strikes_of(sk)
+        if all(len(v) >= 4 for v in hs.values()):
+            return hs
     return None
+
+
+def heel_strikes_of(sk: Skeletons) -> dict[str, np.ndarray]:
+    """side -> heel strikes (int64 ns) of a series: ``gait(...).heel_strikes_ns`` without the
+    other gait measures (the same axes and calls)."""
+    pos = _masked(sk)
+    axes = body_axes(pos, sk.joint_set)
+    return {side: heel_strikes(sk.t_ns, pos, sk.joint_set, side, axes=axes) for side in ("left", "right")}
 
 
 def _rmse_vs_truth(truth: Truth, sk: Skeletons, clock_sensor: str, frame: str, path: str, nulls: _Nulls,
