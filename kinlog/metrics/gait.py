@@ -46,6 +46,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from scipy.signal import butter, filtfilt, find_peaks
@@ -194,7 +195,7 @@ def step_width(positions: np.ndarray, js: JointSet, valid: np.ndarray | None = N
 # --- uniform resampling and autocorrelation ------------------------------------------------
 
 
-def frames_in(t_ns: np.ndarray, bounds: np.ndarray, closed: bool = False) -> list[slice] | list[np.ndarray]:
+def frames_in(t_ns: np.ndarray, bounds: np.ndarray, closed: bool = False) -> list[Any]:
     """The frames of ``t_ns`` (int64 (n,)) in each window [bounds[i], bounds[i + 1]) (``closed``:
     [bounds[i], bounds[i + 1]]), bounds int64 (m,) ns: slices when ``t_ns`` is ascending (a
     binary search, not a pass over the series per window), else boolean masks; either selects
