@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -88,11 +89,14 @@ def scene_updates(skeletons: Sequence[SceneSkeleton], bones: np.ndarray, level: 
 # valid joint and one ``lines`` entry; every sphere and line point has the same bytes but for its
 # three coordinates, as long as no coordinate is exactly zero (protobuf omits a zero double).
 # So the constant bytes come from protobuf itself (a template serialized with marker values) and
-# the coordinates are written into copies of it with numpy; a frame with a zero coordinate is
-# built with protobuf as in ``scene_updates``. The result is byte for byte
+# the coordinates are written into copies of it with numpy; the variable bytes (the timestamp's
+# varints, the length prefixes) are computed for every frame at once, and each SceneUpdate is one
+# join of slices of those buffers. A frame with a zero coordinate (or a negative time) is built
+# with protobuf as in ``scene_updates``. The result is byte for byte
 # ``SerializeToString(deterministic=True)`` of ``scene_updates``' messages (tests/viz/).
 
 _MARK = (1.5, 2.5, 3.5)  # marker coordinates of the templates (not a colour, size or orientation value)
+_ENTRY_TAG = 0x12  # SceneUpdate.entities = 2, length-delimited
 
 
 def _len_field(number: int, payload: bytes) -> bytes:
@@ -111,14 +115,47 @@ def _template(serialized: bytes) -> tuple[np.ndarray, list[int]]:
     return np.frombuffer(serialized, dtype=np.uint8), offs
 
 
-def _fill(template: tuple[np.ndarray, list[int]], points: np.ndarray) -> bytes:
-    """Copies of the template, one per row of ``points`` float64 (n, 3), the coordinates written in."""
+def _fill(template: tuple[np.ndarray, list[int]], points: np.ndarray) -> np.ndarray:
+    """Copies of the template, one per row of ``points`` float64 (n, 3), the coordinates
+    written in: uint8 (n * template size,)."""
     tmpl, offs = template
     out = np.empty((len(points), tmpl.size), dtype=np.uint8)
     out[:] = tmpl
     for axis, off in enumerate(offs):
         out[:, off:off + 8] = np.ascontiguousarray(points[:, axis], dtype="<f8").view(np.uint8).reshape(-1, 8)
-    return out.tobytes()
+    return out.reshape(-1)
+
+
+def _varints(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Protobuf varints of non-negative ints v (n,): (uint8 (n, 10) bytes, int64 (n,) lengths)."""
+    v = np.asarray(v).astype(np.uint64)
+    out = np.empty((v.size, 10), dtype=np.uint8)
+    n = np.ones(v.size, dtype=np.int64)
+    for i in range(10):
+        rest = v >> np.uint64(7 * i + 7)
+        more = rest != 0
+        out[:, i] = ((v >> np.uint64(7 * i)) & np.uint64(0x7F)).astype(np.uint8) | (more.astype(np.uint8) << 7)
+        n += more
+    return out, n
+
+
+def _const(data: bytes, n: int, present: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The same bytes in each of n rows (length 0 where ``present`` is False), as :func:`_ragged` takes."""
+    rows = np.broadcast_to(np.frombuffer(data, dtype=np.uint8), (n, len(data)))
+    size = np.full(n, len(data), dtype=np.int64)
+    return rows, size if present is None else np.where(present, size, 0)
+
+
+def _ragged(pieces: list[tuple[np.ndarray, np.ndarray]]) -> tuple[bytes, list[int]]:
+    """Per row the concatenation of the pieces' first ``length`` bytes, all rows in one buffer.
+
+    pieces: (uint8 (n, w), int64 (n,) lengths <= w) each. Returns (the buffer, the n + 1 row
+    offsets into it)."""
+    rows = np.hstack([r for r, _size in pieces])
+    keep = np.hstack([np.arange(r.shape[1])[None, :] < size[:, None] for r, size in pieces])
+    offs = np.zeros(rows.shape[0] + 1, dtype=np.int64)
+    np.cumsum(keep.sum(axis=1), out=offs[1:])
+    return rows[keep].tobytes(), offs.tolist()
 
 
 class _EntityBytes:
@@ -130,6 +167,8 @@ class _EntityBytes:
         from foxglove_schemas_protobuf.Point3_pb2 import Point3
         from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
         from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
+
+        from kinlog.io.wire import WT_LEN, tag
 
         self.name = name
         self.color = Color(r=color[0] / 255, g=color[1] / 255, b=color[2] / 255, a=color[3] / 255)
@@ -146,16 +185,11 @@ class _EntityBytes:
         line.pose.orientation.w = 1.0
         self.line_head = line.SerializeToString(deterministic=True)  # fields 1-3; the points (5) follow
         self.line_tail = _len_field(LinePrimitive.COLOR_FIELD_NUMBER, self.color.SerializeToString(deterministic=True))
-        self.lines_field = SceneEntity.LINES_FIELD_NUMBER
-
-    def head(self, t: int) -> bytes:
-        """timestamp, frame_id, id, lifetime (fields 1-4; frame_locked false is not written)."""
-        from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
-
+        self.lines_tag = tag(SceneEntity.LINES_FIELD_NUMBER, WT_LEN)
+        # the head after its timestamp (field 1): frame_id, id, lifetime (frame_locked false is not written)
         ent = SceneEntity(id=self.name, frame_id=WORLD, frame_locked=False)
-        ent.timestamp.FromNanoseconds(t)
         ent.lifetime.FromNanoseconds(LIFETIME_NS)
-        return ent.SerializeToString(deterministic=True)
+        self.head_rest = ent.SerializeToString(deterministic=True)
 
 
 def _entity_pb(sk: SceneSkeleton, color: Any, t: int, world: np.ndarray, valid: np.ndarray,
@@ -182,37 +216,68 @@ def _entity_pb(sk: SceneSkeleton, color: Any, t: int, world: np.ndarray, valid: 
     return ent
 
 
-def _skeleton_entities(sk: SceneSkeleton, bones: np.ndarray, rot: np.ndarray,
-                       trans: np.ndarray) -> list[tuple[int, bytes]]:
-    """(frame time, serialized SceneEntity) of every frame of ``sk`` with a valid joint."""
+def _prefixes(enc: _EntityBytes, t: np.ndarray, body: np.ndarray, n_points: np.ndarray,
+              ) -> tuple[tuple[bytes, list[int]], tuple[bytes, list[int]]]:
+    """The variable bytes of m entities: before the spheres (the SceneUpdate entry's tag and
+    length, the head) and between the spheres and the line points (the lines field's tag and
+    length, the line's head; nothing without points). t: int64 (m,) >= 0 times; body: sphere
+    plus point bytes of each; n_points: line points of each. Returns both as :func:`_ragged`."""
+    m = t.size
+    sec, nsec = np.divmod(t, 1_000_000_000)
+    (vs, ls), (vn, ln) = _varints(sec), _varints(nsec)
+    ls = np.where(sec != 0, ls, 0)  # protobuf omits a zero field
+    ln = np.where(nsec != 0, ln, 0)
+    ts_len = (ls > 0) + ls + (ln > 0) + ln
+    vts, lts = _varints(ts_len)
+    lines = n_points > 0
+    line_len = len(enc.line_head) + n_points * enc.point[0].size + len(enc.line_tail)
+    vll, lll = _varints(line_len)
+    lines_len = np.where(lines, len(enc.lines_tag) + lll + line_len, 0)
+    entity_len = 1 + lts + ts_len + len(enc.head_rest) + body - n_points * enc.point[0].size + lines_len
+    ve, le = _varints(entity_len)
+    before = _ragged([_const(bytes([_ENTRY_TAG]), m), (ve, le), _const(b"\x0a", m), (vts, lts),
+                      _const(b"\x08", m, sec != 0), (vs, ls), _const(b"\x10", m, nsec != 0), (vn, ln),
+                      _const(enc.head_rest, m)])
+    between = _ragged([_const(enc.lines_tag, m, lines), (vll, np.where(lines, lll, 0)),
+                       _const(enc.line_head, m, lines)])
+    return before, between
+
+
+def _skeleton_entities(sk: SceneSkeleton, bones: np.ndarray, rot: np.ndarray, trans: np.ndarray,
+                       ) -> tuple[np.ndarray, list[tuple[Any, ...]]]:
+    """Every frame of ``sk`` with a valid joint as an entry of a SceneUpdate (the entities field's
+    tag and length, then the serialized SceneEntity): (frame times int64 (m,), per frame the
+    pieces whose concatenation is the entry)."""
     enc = _EntityBytes(sk.name, sk.color)
     world = np.asarray(sk.positions, dtype=np.float64) @ rot.T + trans
     valid = np.asarray(sk.valid, dtype=bool) & np.isfinite(world).all(axis=2)
-    spheres = _fill(enc.sphere, world[valid])
-    s_size = enc.sphere[0].size
-    s_end = np.cumsum(valid.sum(axis=1)) * s_size
+    t_all = np.asarray(sk.t_ns, dtype=np.int64)
+    keep = np.flatnonzero(valid.any(axis=1))
+    spheres = _fill(enc.sphere, world[valid]).data
     ok = valid[:, bones[:, 0]] & valid[:, bones[:, 1]]  # (n, n_bones)
     fk, bi = np.nonzero(ok)
-    points = _fill(enc.point, world[fk[:, None], bones[bi]].reshape(-1, 3))
-    p_size = enc.point[0].size
-    p_end = np.cumsum(2 * ok.sum(axis=1)) * p_size
-    zero = ((world == 0.0) & valid[..., None]).any(axis=(1, 2))
-    out = []
-    s0 = p0 = 0
-    for k, t in enumerate(np.asarray(sk.t_ns, dtype=np.int64).tolist()):
-        s1, p1 = int(s_end[k]), int(p_end[k])
-        if s1 > s0:
-            if zero[k]:
-                data = _entity_pb(sk, enc.color, t, world[k], valid[k], bones).SerializeToString(deterministic=True)
-            else:
-                parts = [enc.head(t), spheres[s0:s1]]
-                if p1 > p0:
-                    line = b"".join((enc.line_head, points[p0:p1], enc.line_tail))
-                    parts.append(_len_field(enc.lines_field, line))
-                data = b"".join(parts)
-            out.append((t, data))
-        s0, p0 = s1, p1
-    return out
+    points = _fill(enc.point, world[fk[:, None], bones[bi]].reshape(-1, 3)).data
+    s_end = np.cumsum(valid.sum(axis=1))[keep] * enc.sphere[0].size
+    n_points = 2 * ok.sum(axis=1)
+    p_end = np.cumsum(n_points)[keep] * enc.point[0].size
+    n_points = n_points[keep]
+    t = t_all[keep]
+    body = np.diff(s_end, prepend=0) + np.diff(p_end, prepend=0)
+    protobuf = ((world == 0.0) & valid[..., None]).any(axis=(1, 2))[keep] | (t < 0)
+    (b_buf, b_off), (m_buf, m_off) = _prefixes(enc, np.maximum(t, 0), body, n_points)
+    before, between = memoryview(b_buf), memoryview(m_buf)
+    tails = np.where(n_points > 0, 1, 0).tolist()
+    pieces = (b"", enc.line_tail)
+    s_beg = [0, *s_end.tolist()]
+    p_beg = [0, *p_end.tolist()]
+    parts: list[tuple[Any, ...]] = [
+        (before[b_off[k]:b_off[k + 1]], spheres[s_beg[k]:s_beg[k + 1]], between[m_off[k]:m_off[k + 1]],
+         points[p_beg[k]:p_beg[k + 1]], pieces[tails[k]]) for k in range(t.size)]
+    for k in np.flatnonzero(protobuf).tolist():
+        f = int(keep[k])
+        data = _entity_pb(sk, enc.color, int(t[k]), world[f], valid[f], bones).SerializeToString(deterministic=True)
+        parts[k] = (_len_field(2, data),)
+    return t, parts
 
 
 def scene_bytes(skeletons: Sequence[SceneSkeleton], bones: np.ndarray, level: Level) -> list[tuple[int, bytes]]:
@@ -221,16 +286,26 @@ def scene_bytes(skeletons: Sequence[SceneSkeleton], bones: np.ndarray, level: Le
 
     bones: int (n_bones, 2) joint index pairs.
     """
-    from kinlog.io.wire import varint
-
     rot, trans = _to_world(level)
     bones = np.asarray(bones, dtype=np.intp).reshape(-1, 2)
-    by_time: dict[int, list[bytes]] = {}
+    times: list[np.ndarray] = []
+    parts: list[tuple[Any, ...]] = []
     for sk in skeletons:
-        for t, ent in _skeleton_entities(sk, bones, rot, trans):
-            by_time.setdefault(t, []).append(ent)
-    tag = b"\x12"  # SceneUpdate.entities = 2, length-delimited
-    return [(t, b"".join(tag + varint(len(e)) + e for e in ents)) for t, ents in sorted(by_time.items())]
+        t, p = _skeleton_entities(sk, bones, rot, trans)
+        times.append(t)
+        parts += p
+    if not parts:
+        return []
+    t_all = np.concatenate(times)
+    order = np.argsort(t_all, kind="stable")  # by time; at one time in skeleton order, as scene_updates
+    t_sorted = t_all[order]
+    cut = np.flatnonzero(np.diff(t_sorted)) + 1
+    starts = [0, *cut.tolist()]
+    stops = [*cut.tolist(), t_sorted.size]
+    order_l = order.tolist()
+    first = t_sorted[starts].tolist()
+    return [(t, b"".join(chain.from_iterable([parts[i] for i in order_l[a:b]])))
+            for t, a, b in zip(first, starts, stops, strict=True)]
 
 
 def frame_transforms(calibrations: Mapping[str, Calibration], level: Level, t_ns: int) -> list[tuple[int, object]]:

@@ -52,3 +52,21 @@ def test_scene_bytes_decode_to_the_geometry():
     assert [(s.pose.position.x, s.pose.position.y, s.pose.position.z) for s in ent.spheres] == [(3.0, 1.0, 2.0),
                                                                                                    (3.0, 1.0, 1.0)]
     assert [(p.x, p.y, p.z) for p in ent.lines[0].points] == [(3.0, 1.0, 2.0), (3.0, 1.0, 1.0)]
+
+
+def test_scene_bytes_varint_edges_equal_protobuf():
+    """Times whose seconds or nanoseconds are zero (protobuf omits the field), a negative time,
+    and entities long enough for 3-byte length varints give protobuf's bytes too."""
+    rng = np.random.default_rng(8)
+    j = 300  # 300 spheres and 598 line points: an entity of ~40 kB
+    t = np.array([-3, 0, 5, 1_000_000_000, 2_000_000_005, 127, 128, 16_384], dtype=np.int64)
+    pos = rng.normal(0.0, 1.0, size=(t.size, j, 3))
+    valid = np.ones((t.size, j), dtype=bool)
+    valid[6, 5:] = False  # a short entity among long ones
+    bones = np.stack([np.arange(j - 1), np.arange(1, j)], axis=1)
+    sks = [fx.SceneSkeleton("a", t, pos, valid, (1, 2, 3, 4)), fx.SceneSkeleton("b", t[::-1].copy(), pos, valid,
+                                                                                 (9, 8, 7, 6))]
+    want = [(tt, m.SerializeToString(deterministic=True)) for tt, m in fx.scene_updates(sks, bones, IDENTITY)]
+    got = fx.scene_bytes(sks, bones, IDENTITY)
+    assert len(got) == t.size and len(got[1][1]) > 2 * 16_384
+    assert got == want
