@@ -134,7 +134,8 @@ _N_SUMS = 6  # n, sum x, sum y, sum x^2, sum y^2, sum xy
 _BATCH_CELLS = 300_000  # cells per FFT batch of blocks: the ~12 work arrays stay ~ 5 MB each
 
 
-def _block_sums(r: np.ndarray, s: np.ndarray, lag0: int, n_lags: int, block: int) -> np.ndarray:
+def _block_sums(r: np.ndarray, s: np.ndarray, lag0: int, n_lags: int, block: int,
+                pairs: np.ndarray | None = None) -> np.ndarray:
     """Raw sums of the masked Pearson correlation between r[k] and s[k + lag], per block of r.
 
     r: (nr, c), s: (ns, c), NaN = missing; lags lag0 .. lag0 + n_lags - 1 (s index minus r
@@ -144,6 +145,10 @@ def _block_sums(r: np.ndarray, s: np.ndarray, lag0: int, n_lags: int, block: int
     square or its mask with the other side's mask or signal, computed with real FFTs of
     length ~ block + n_lags per block (O(n log block) for the whole series, where the lag-by-lag
     loop was O(n * n_lags)). Sums over blocks give any window made of whole blocks.
+    pairs: int (p, 2), (column of r, column of s) of each channel instead (r and s may then
+    have different columns; the result has p channels): each column's spectra are computed
+    once, whatever the pairs it is in (each transform is per column, so the sums are the same
+    as with the columns paired one to one).
     """
     from scipy import fft as sp_fft  # here, not at import: a no-op `kinlog run` needs no scipy
 
@@ -151,13 +156,13 @@ def _block_sums(r: np.ndarray, s: np.ndarray, lag0: int, n_lags: int, block: int
     nb = max(1, -(-nr // block))
     seg = block + n_lags - 1
     nfft = sp_fft.next_fast_len(seg, real=True)
-    out = np.empty((nb, n_lags, nc, _N_SUMS))
+    out = np.empty((nb, n_lags, nc if pairs is None else len(pairs), _N_SUMS))
     step = max(1, _BATCH_CELLS // max(nfft * nc, 1))
 
     def padded(x: np.ndarray, start: int, length: int) -> tuple[np.ndarray, np.ndarray]:
         """x[start:start + length] zero-filled, and its validity mask as float (missing outside x)."""
-        v = np.zeros((length, nc))
-        m = np.zeros((length, nc))
+        v = np.zeros((length, x.shape[1]))
+        m = np.zeros((length, x.shape[1]))
         lo, hi = max(0, -start), min(length, x.shape[0] - start)
         if hi > lo:
             part = x[start + lo:start + hi]
@@ -177,6 +182,9 @@ def _block_sums(r: np.ndarray, s: np.ndarray, lag0: int, n_lags: int, block: int
         ss, smm = sz[idx], sm[idx]
         fx, fxx, fmr = (np.conj(sp_fft.rfft(a, n=nfft, axis=1)) for a in (rr, rr * rr, rmm))
         fy, fyy, fms = (sp_fft.rfft(a, n=nfft, axis=1) for a in (ss, ss * ss, smm))
+        if pairs is not None:
+            fx, fxx, fmr = (f[:, :, pairs[:, 0]] for f in (fx, fxx, fmr))
+            fy, fyy, fms = (f[:, :, pairs[:, 1]] for f in (fy, fyy, fms))
         for k, prod in enumerate((fmr * fms, fx * fms, fmr * fy, fxx * fms, fmr * fyy, fx * fy)):
             out[b0:b1, :, :, k] = sp_fft.irfft(prod, n=nfft, axis=1)[:, :n_lags]
     return out
@@ -815,8 +823,10 @@ class _Channels:
         n_sym: symmetric channels that move. klat_both: bool (len(lat),) the lateral channels
             that move, under both labellings.
         rs_sym, ss_sym: the moving symmetric channels over the whole reference / sensor grids.
-        hyps: lateral labelling swapped? -> (reference, sensor) channels of the global span,
-            the symmetric ones first.
+        r_lat, s_lat: the lateral channels that move (``klat_both``) over the global span of
+            the reference / sensor grids. lat_swap: int (n_lat,), the column of ``s_lat`` that
+            is each column's partner with left/right exchanged (the sensor's channels under the
+            swapped labelling are ``s_lat[:, lat_swap]``).
     """
 
     lat: list[tuple[int, int]]
@@ -825,7 +835,9 @@ class _Channels:
     klat_both: np.ndarray
     rs_sym: np.ndarray
     ss_sym: np.ndarray
-    hyps: dict[bool, tuple[np.ndarray, np.ndarray]]
+    r_lat: np.ndarray
+    s_lat: np.ndarray
+    lat_swap: np.ndarray
 
 
 def _channels(sig: _Signals, js: JointSet, params: TimeSyncParams, name: str, ref_name: str) -> _Channels:
@@ -837,7 +849,6 @@ def _channels(sig: _Signals, js: JointSet, params: TimeSyncParams, name: str, re
     # the lateral channels only pick the stride alias in the global search: the global span
     # is all they are needed on
     r_lat, s_lat = sig.grids(lat, lat, lay.nr_g, lay.ns_g)
-    _, s_lat_sw = sig.grids(None, lat_sw, lay.nr_g, lay.ns_g)
     # channels that do not move (standing still, or a joint never tracked) carry no timing
     min_std = params.min_signal_std_m
     ksym = (np.nanstd(r_sym, axis=0) >= min_std) & (np.nanstd(s_sym, axis=0) >= min_std)
@@ -847,33 +858,53 @@ def _channels(sig: _Signals, js: JointSet, params: TimeSyncParams, name: str, re
     # lateral channels with their partner swapped must keep the same keep-mask ordering
     klat_sw = klat.reshape(-1, 2)[:, ::-1].reshape(-1) if klat.size else klat
     klat_both = klat & klat_sw
-    rs_sym, ss_sym = _standard(r_sym[:, ksym]), _standard(s_sym[:, ksym])
-    r_glob = np.concatenate([rs_sym[:lay.nr_g], _standard(r_lat[:, klat_both])], axis=1)
-    hyps = {
-        False: (r_glob, np.concatenate([ss_sym[:lay.ns_g], _standard(s_lat[:, klat_both])], axis=1)),
-        True: (r_glob, np.concatenate([ss_sym[:lay.ns_g], _standard(s_lat_sw[:, klat_both])], axis=1)),
-    }
-    return _Channels(lat=lat, lat_sw=lat_sw, n_sym=int(ksym.sum()), klat_both=klat_both, rs_sym=rs_sym,
-                     ss_sym=ss_sym, hyps=hyps)
+    # lat_sw is lat with each pair's partner exchanged: under the swapped labelling the
+    # sensor's channels are its own columns permuted (each column is computed on its own)
+    kept = np.flatnonzero(klat_both)
+    lat_swap = np.searchsorted(kept, np.array([lat.index(q) for q in lat_sw], dtype=np.int64)[kept])
+    return _Channels(lat=lat, lat_sw=lat_sw, n_sym=int(ksym.sum()), klat_both=klat_both,
+                     rs_sym=_standard(r_sym[:, ksym]), ss_sym=_standard(s_sym[:, ksym]),
+                     r_lat=_standard(r_lat[:, klat_both]), s_lat=_standard(s_lat[:, klat_both]), lat_swap=lat_swap)
+
+
+def _global_sums(ch: _Channels, lay: _Layout, fine: np.ndarray | None) -> dict[bool, np.ndarray]:
+    """The block sums of the global span (its first ``n_glob`` blocks) under both lateral
+    labellings (swapped? -> float64 (n_glob, n_full, c, 6), the symmetric channels first).
+
+    fine: the symmetric channels' block sums over the whole overlap (:func:`_fine_offset`'s),
+    None when none moves: their first ``n_glob`` blocks are the global span's (a block reads
+    the same samples of both grids). The lateral channels' spectra serve both labellings.
+    """
+    n_lat = ch.r_lat.shape[1]
+    n_blocks = min(lay.n_glob, max(1, -(-lay.nr_g // lay.block)))  # the global span's blocks
+    if n_lat:
+        own = np.arange(n_lat)
+        pairs = np.concatenate([np.stack([own, own], axis=1), np.stack([own, ch.lat_swap], axis=1)])
+        lat = _block_sums(ch.r_lat, ch.s_lat, lay.lag_lo + lay.base, lay.n_full, lay.block, pairs)[:n_blocks]
+    else:
+        lat = np.zeros((n_blocks, lay.n_full, 0, _N_SUMS))
+    sym = fine[:n_blocks] if fine is not None else np.zeros((n_blocks, lay.n_full, 0, _N_SUMS))
+    return {False: np.concatenate([sym, lat[:, :, :n_lat]], axis=2),
+            True: np.concatenate([sym, lat[:, :, n_lat:]], axis=2)}
 
 
 # (peak r, lateral labelling swapped, _peak's (index, fractional index, value, margin), pair counts per lag)
 _GlobalPeak = tuple[float, bool, tuple[int, float, float, float], np.ndarray]
 
 
-def _global_peak(ch: _Channels, lay: _Layout, params: TimeSyncParams) -> _GlobalPeak | None:
+def _global_peak(ch: _Channels, lay: _Layout, params: TimeSyncParams, sums: dict[bool, np.ndarray],
+                 ) -> _GlobalPeak | None:
     """Step 3 of :func:`_estimate_clock`: the best correlation peak over the global span, under
     both lateral labellings. Returns (peak r, swapped, :func:`_peak` of the combined curve
     (index, fractional index, value, margin; indices into the search window ``m_lo..m_hi``),
-    pair counts per lag) or None when neither has a peak clear of the window's edges."""
-    # both hypotheses, all channels: the global span only
-    sums = {sw: _block_sums(rs, ss, lay.lag_lo + lay.base, lay.n_full, lay.block) for sw, (rs, ss) in ch.hyps.items()}
+    pair counts per lag) or None when neither has a peak clear of the window's edges.
+    sums: :func:`_global_sums`."""
     main = slice(lay.wl, lay.wl + (lay.m_hi - lay.m_lo) + 1)
     guard = int(round(params.edge_guard_s / lay.dt))
     best: _GlobalPeak | None = None
     n_sym0 = ch.n_sym
-    for swapped in ch.hyps:
-        curves, counts = _pearson(sums[swapped][:lay.n_glob].sum(axis=0)[main])
+    for swapped in (False, True):
+        curves, counts = _pearson(sums[swapped].sum(axis=0)[main])
         curve, cnt, _w = _combine(curves, counts)
         if 0 < n_sym0 < curves.shape[1]:
             # the two groups count equally for picking the peak: the step-periodic symmetric
@@ -919,8 +950,14 @@ def _check_peak(best: _GlobalPeak | None, lay: _Layout, params: TimeSyncParams, 
     return best
 
 
+def _fine_sums(ch: _Channels, lay: _Layout) -> np.ndarray | None:
+    """The symmetric channels' block sums over the whole overlap (n_blocks, n_full, n_sym, 6),
+    None when none moves."""
+    return _block_sums(ch.rs_sym, ch.ss_sym, lay.lag_lo + lay.base, lay.n_full, lay.block) if ch.n_sym else None
+
+
 def _fine_offset(sig: _Signals, ch: _Channels, lay: _Layout, swapped: bool, lag_global: float,
-                 ) -> tuple[np.ndarray, int, np.ndarray, float]:
+                 fine: np.ndarray | None) -> tuple[np.ndarray, int, np.ndarray, float]:
     """Step 4 of :func:`_estimate_clock`: the offset refined on the fine channels over the
     global span around the global peak ``lag_global`` (host - reference, s).
 
@@ -929,17 +966,18 @@ def _fine_offset(sig: _Signals, ch: _Channels, lay: _Layout, swapped: bool, lag_
     term shifting the signal's phase by tens of ms; the large ankle-ankle swing hardly
     notices. The lateral channels have done their job: picking the stride. When no symmetric
     channel moves, the lateral ones (chosen labelling) over the whole overlap.
+    fine: :func:`_fine_sums`.
     Returns (the fine channels' block sums (n_blocks, n_full, c, 6) over the whole overlap,
     the global peak's search lag in grid steps, channel weights (c,) from the global span,
     the refined offset, s).
     """
-    if ch.n_sym:
-        rs, ss = ch.rs_sym, ch.ss_sym
+    if fine is not None:
+        bs = fine
     else:
         r_lat, s_lat = sig.grids(ch.lat, ch.lat_sw if swapped else ch.lat, lay.g_ref.size, lay.g_sen.size)
         rs, ss = _standard(r_lat[:, ch.klat_both]), _standard(s_lat[:, ch.klat_both])
-    # the fine channels over the whole overlap, once (their sums serve every window)
-    bs = _block_sums(rs, ss, lay.lag_lo + lay.base, lay.n_full, lay.block)
+        # the fine channels over the whole overlap, once (their sums serve every window)
+        bs = _block_sums(rs, ss, lay.lag_lo + lay.base, lay.n_full, lay.block)
     # channel weights from the whole (global) span at the coarse peak: in short windows a
     # noisy channel can look good by chance
     centre_m = int(round((lag_global - lay.center_s) / lay.dt))
@@ -1043,10 +1081,14 @@ def _estimate_clock(ref: Skeletons, sk: Skeletons, params: TimeSyncParams, max_g
     lay = _layout(ref, sk, params, center_s, half_s)
     sig = _Signals(ref, sk, params, lay, max_gap_s)
     ch = _channels(sig, sk.joint_set, params, name, ref.sensor)
-    best = _check_peak(_global_peak(ch, lay, params), lay, params, name, ref.sensor, half_s)
+    # the symmetric channels' sums over the whole overlap serve the global peak (its span) and
+    # every window
+    fine = _fine_sums(ch, lay)
+    best = _check_peak(_global_peak(ch, lay, params, _global_sums(ch, lay, fine)), lay, params, name, ref.sensor,
+                       half_s)
     val, swapped, (_i, fi, _v, margin), _cnt = best
     lag_global = center_s + (lay.m_lo + fi) * lay.dt  # host - reference, s
-    bs, centre_m, chan_w, lag_global = _fine_offset(sig, ch, lay, swapped, lag_global)
+    bs, centre_m, chan_w, lag_global = _fine_offset(sig, ch, lay, swapped, lag_global, fine)
     wt_a, wo_a = _window_offsets(bs, centre_m, chan_w, lay, params, name)
     t0_rel = (int(sk.t_ns[0]) - lay.origin) / 1e9
     offset_s, offset_std, drift, drift_std, wt_a, wo_a = fit_offsets(wt_a, wo_a, lag_global, t0_rel, lay, params)
