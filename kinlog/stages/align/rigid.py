@@ -123,14 +123,15 @@ def _procrustes_offsets(src: np.ndarray, dst: np.ndarray, w: np.ndarray, joint: 
     ws = float(ws_j.sum())
     if not ws > 0:
         raise StageError("rigid fit: all pair weights are zero")
-    s_j = np.stack([np.bincount(joint, weights=w * src[:, k], minlength=n_groups) for k in range(3)], axis=1)
+    w_src = src * w[:, None]  # its columns are w * src[:, k] (the products are the same)
+    s_j = np.stack([np.bincount(joint, weights=w_src[:, k], minlength=n_groups) for k in range(3)], axis=1)
     d_j = np.stack([np.bincount(joint, weights=w * dst[:, k], minlength=n_groups) for k in range(3)], axis=1)
     pos = ws_j > 0
     wj = np.where(pos, ws_j, 1.0)
     ps = s_j / wj[:, None]  # joint means, src
     qd = d_j / wj[:, None]  # joint means, dst
     # within-joint cross-covariance: sum w src dst^T - sum_j W_j ps_j qd_j^T
-    within = (src * w[:, None]).T @ dst - (ps * ws_j[:, None]).T @ qd
+    within = w_src.T @ dst - (ps * ws_j[:, None]).T @ qd
     lam = np.where(pos, ws_j * shrink / (ws_j + shrink), 0.0) if shrink > 0 else np.zeros(n_groups)
     # the translation's gauge: lambda-weighted centroid of the joint means (W-weighted when free)
     g = lam if lam.sum() > 0 else ws_j
@@ -142,7 +143,7 @@ def _procrustes_offsets(src: np.ndarray, dst: np.ndarray, w: np.ndarray, joint: 
     d = (qd - ps @ rot.T - tf.translation) * (ws_j / (ws_j + shrink))[:, None] if shrink > 0 else \
         qd - ps @ rot.T - tf.translation
     d[~pos] = 0.0
-    return tf, d[joint]
+    return tf, np.take(d, joint, axis=0)  # (take: the same rows as d[joint], a third of the time)
 
 
 def _residual_norms(src: np.ndarray, dst: np.ndarray, tf: RigidTransform, off: np.ndarray) -> np.ndarray:
