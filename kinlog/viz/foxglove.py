@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from itertools import chain
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -243,41 +243,59 @@ def _prefixes(enc: _EntityBytes, t: np.ndarray, body: np.ndarray, n_points: np.n
     return before, between
 
 
-def _skeleton_entities(sk: SceneSkeleton, bones: np.ndarray, rot: np.ndarray, trans: np.ndarray,
-                       ) -> tuple[np.ndarray, list[tuple[Any, ...]]]:
-    """Every frame of ``sk`` with a valid joint as an entry of a SceneUpdate (the entities field's
-    tag and length, then the serialized SceneEntity): (frame times int64 (m,), per frame the
-    pieces whose concatenation is the entry)."""
+class _Entities(NamedTuple):
+    """One skeleton's entries of SceneUpdates (the entities field's tag and length, then the
+    serialized SceneEntity), m frames with a valid joint: entry k is the concatenation of
+    ``before[b_off[k]:b_off[k + 1]]``, ``spheres[s_off[k]:s_off[k + 1]]``, ``between[...]``
+    (``m_off``), ``points[...]`` (``p_off``) and ``tails[k]``, or ``protobuf[k]`` when that
+    frame was built with protobuf."""
+
+    t: np.ndarray  # int64 (m,) frame times
+    before: memoryview
+    b_off: list[int]
+    spheres: memoryview
+    s_off: list[int]
+    between: memoryview
+    m_off: list[int]
+    points: memoryview
+    p_off: list[int]
+    tails: list[bytes]
+    protobuf: dict[int, bytes]
+
+    def pieces(self, k: int) -> tuple[Any, ...]:
+        """The pieces whose concatenation is entry k."""
+        whole = self.protobuf.get(k)
+        if whole is not None:
+            return (whole,)
+        return (self.before[self.b_off[k]:self.b_off[k + 1]], self.spheres[self.s_off[k]:self.s_off[k + 1]],
+                self.between[self.m_off[k]:self.m_off[k + 1]], self.points[self.p_off[k]:self.p_off[k + 1]],
+                self.tails[k])
+
+
+def _skeleton_entities(sk: SceneSkeleton, bones: np.ndarray, rot: np.ndarray, trans: np.ndarray) -> _Entities:
+    """Every frame of ``sk`` with a valid joint as an entry of a SceneUpdate."""
     enc = _EntityBytes(sk.name, sk.color)
     world = np.asarray(sk.positions, dtype=np.float64) @ rot.T + trans
     valid = np.asarray(sk.valid, dtype=bool) & np.isfinite(world).all(axis=2)
-    t_all = np.asarray(sk.t_ns, dtype=np.int64)
     keep = np.flatnonzero(valid.any(axis=1))
-    spheres = _fill(enc.sphere, world[valid]).data
     ok = valid[:, bones[:, 0]] & valid[:, bones[:, 1]]  # (n, n_bones)
     fk, bi = np.nonzero(ok)
-    points = _fill(enc.point, world[fk[:, None], bones[bi]].reshape(-1, 3)).data
     s_end = np.cumsum(valid.sum(axis=1))[keep] * enc.sphere[0].size
     n_points = 2 * ok.sum(axis=1)
     p_end = np.cumsum(n_points)[keep] * enc.point[0].size
     n_points = n_points[keep]
-    t = t_all[keep]
+    t = np.asarray(sk.t_ns, dtype=np.int64)[keep]
     body = np.diff(s_end, prepend=0) + np.diff(p_end, prepend=0)
-    protobuf = ((world == 0.0) & valid[..., None]).any(axis=(1, 2))[keep] | (t < 0)
     (b_buf, b_off), (m_buf, m_off) = _prefixes(enc, np.maximum(t, 0), body, n_points)
-    before, between = memoryview(b_buf), memoryview(m_buf)
-    tails = np.where(n_points > 0, 1, 0).tolist()
-    pieces = (b"", enc.line_tail)
-    s_beg = [0, *s_end.tolist()]
-    p_beg = [0, *p_end.tolist()]
-    parts: list[tuple[Any, ...]] = [
-        (before[b_off[k]:b_off[k + 1]], spheres[s_beg[k]:s_beg[k + 1]], between[m_off[k]:m_off[k + 1]],
-         points[p_beg[k]:p_beg[k + 1]], pieces[tails[k]]) for k in range(t.size)]
-    for k in np.flatnonzero(protobuf).tolist():
+    protobuf = {}
+    for k in np.flatnonzero(((world == 0.0) & valid[..., None]).any(axis=(1, 2))[keep] | (t < 0)).tolist():
         f = int(keep[k])
         data = _entity_pb(sk, enc.color, int(t[k]), world[f], valid[f], bones).SerializeToString(deterministic=True)
-        parts[k] = (_len_field(2, data),)
-    return t, parts
+        protobuf[k] = _len_field(2, data)
+    tail = (b"", enc.line_tail)
+    return _Entities(t, memoryview(b_buf), b_off, _fill(enc.sphere, world[valid]).data, [0, *s_end.tolist()],
+                     memoryview(m_buf), m_off, _fill(enc.point, world[fk[:, None], bones[bi]].reshape(-1, 3)).data,
+                     [0, *p_end.tolist()], [tail[int(h)] for h in (n_points > 0).tolist()], protobuf)
 
 
 def scene_bytes(skeletons: Sequence[SceneSkeleton], bones: np.ndarray, level: Level) -> list[tuple[int, bytes]]:
@@ -288,24 +306,20 @@ def scene_bytes(skeletons: Sequence[SceneSkeleton], bones: np.ndarray, level: Le
     """
     rot, trans = _to_world(level)
     bones = np.asarray(bones, dtype=np.intp).reshape(-1, 2)
-    times: list[np.ndarray] = []
-    parts: list[tuple[Any, ...]] = []
-    for sk in skeletons:
-        t, p = _skeleton_entities(sk, bones, rot, trans)
-        times.append(t)
-        parts += p
-    if not parts:
+    ents = [_skeleton_entities(sk, bones, rot, trans) for sk in skeletons]
+    if not any(e.t.size for e in ents):
         return []
-    t_all = np.concatenate(times)
+    t_all = np.concatenate([e.t for e in ents])
+    owner = np.concatenate([np.full(e.t.size, i) for i, e in enumerate(ents)])
+    local = np.concatenate([np.arange(e.t.size) for e in ents])
     order = np.argsort(t_all, kind="stable")  # by time; at one time in skeleton order, as scene_updates
     t_sorted = t_all[order]
     cut = np.flatnonzero(np.diff(t_sorted)) + 1
-    starts = [0, *cut.tolist()]
-    stops = [*cut.tolist(), t_sorted.size]
-    order_l = order.tolist()
-    first = t_sorted[starts].tolist()
-    return [(t, b"".join(chain.from_iterable([parts[i] for i in order_l[a:b]])))
-            for t, a, b in zip(first, starts, stops, strict=True)]
+    bounds = [0, *cut.tolist(), t_sorted.size]
+    who, at = owner[order].tolist(), local[order].tolist()
+    # one SceneUpdate at a time: its pieces (memoryview slices) are freed as soon as it is joined
+    return [(t, b"".join(chain.from_iterable([ents[who[j]].pieces(at[j]) for j in range(a, b)])))
+            for t, a, b in zip(t_sorted[bounds[:-1]].tolist(), bounds[:-1], bounds[1:], strict=True)]
 
 
 def frame_transforms(calibrations: Mapping[str, Calibration], level: Level, t_ns: int) -> list[tuple[int, object]]:
