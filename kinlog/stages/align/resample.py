@@ -87,16 +87,19 @@ def interpolate(positions: np.ndarray, valid: np.ndarray, brackets: tuple[np.nda
     ts, q = geo.ts, geo.q[rows]
     il, ir, inside = geo.il[rows], geo.ir[rows], geo.inside[rows]
     n, nj = valid.shape
-    pp = prev[il]
-    nx = np.where((il + 1 <= n - 1)[:, None], nxt[np.clip(il + 1, 0, n - 1)], n)
+    # gathers with np.take on flat indices: the same elements as fancy indexing, a few times faster
+    pp = np.take(prev, il, axis=0)
+    nx = np.where((il + 1 <= n - 1)[:, None], np.take(nxt, np.clip(il + 1, 0, n - 1), axis=0), n)
     pc = np.clip(pp, 0, n - 1)
     nc = np.clip(nx, 0, n - 1)
-    span = ts[nc] - ts[pc]
+    t_pc = np.take(ts, pc)
+    span = np.take(ts, nc) - t_pc
     ok = (pp >= 0) & (nx < n) & (span <= gap_ns) & inside[:, None]
-    a = np.where(span > 0, (q[:, None] - ts[pc]) / np.where(span > 0, span, 1.0), 0.0)
+    a = np.where(span > 0, (q[:, None] - t_pc) / np.where(span > 0, span, 1.0), 0.0)
+    flat = positions.reshape(n * nj, 3)
     cols = np.arange(nj)
-    p0 = positions[pc, cols]
-    out = positions[nc, cols]
+    p0 = np.take(flat, pc.astype(np.intp) * nj + cols, axis=0)
+    out = np.take(flat, nc.astype(np.intp) * nj + cols, axis=0)
     out -= p0
     out *= a[..., None]
     out += p0
@@ -105,8 +108,8 @@ def interpolate(positions: np.ndarray, valid: np.ndarray, brackets: tuple[np.nda
         hr = np.flatnonzero(hit & inside)
         if hr.size == 0:
             continue
-        use = valid[k[hr]]
-        out[hr] = np.where(use[..., None], positions[k[hr]], out[hr])
+        use = np.take(valid, k[hr], axis=0)
+        out[hr] = np.where(use[..., None], np.take(positions, k[hr], axis=0), out[hr])
         ok[hr] |= use
     out[~ok] = np.nan
     return out, ok
@@ -142,13 +145,14 @@ def resample(sk: Skeletons, ref_t_ns: np.ndarray, clock: ClockFit, max_gap_s: fl
         pos[c0:c1], okc = interpolate(sk.positions, valid, brackets, geo, gap_ns, slice(c0, c1))
         ok[c0:c1] = okc
 
-        near_reason = sk.reason[near[c0:c1]]
+        near_reason = np.take(sk.reason, near[c0:c1], axis=0)
         rc = np.where(near_reason != Reason.OK, near_reason, Reason.GAP).astype(np.uint8)
         rc = np.where(frame_gap[c0:c1, None] & (near_reason == Reason.OK), np.uint8(Reason.GAP), rc)
         rc = np.where(inc[:, None], rc, np.uint8(Reason.MISSING))
         reason[c0:c1] = np.where(okc, np.uint8(Reason.OK), rc)
 
-    state = np.where(inside[:, None], sk.state[near], np.uint8(TrackingState.NOT_TRACKED)).astype(np.uint8)
+    state = np.where(inside[:, None], np.take(sk.state, near, axis=0),
+                     np.uint8(TrackingState.NOT_TRACKED)).astype(np.uint8)
     exact_frame = hit_l | hit_r
     corr = (sk.correction[il] | sk.correction[ir]).astype(np.uint8)
     corr = np.where(exact_frame, sk.correction[near], corr | np.uint8(Correction.INTERPOLATED))
