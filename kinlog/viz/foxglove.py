@@ -293,8 +293,11 @@ def _skeleton_entities(sk: SceneSkeleton, bones: np.ndarray, rot: np.ndarray, tr
         data = _entity_pb(sk, enc.color, int(t[k]), world[f], valid[f], bones).SerializeToString(deterministic=True)
         protobuf[k] = _len_field(2, data)
     tail = (b"", enc.line_tail)
-    return _Entities(t, memoryview(b_buf), b_off, _fill(enc.sphere, world[valid]).data, [0, *s_end.tolist()],
-                     memoryview(m_buf), m_off, _fill(enc.point, world[fk[:, None], bones[bi]].reshape(-1, 3)).data,
+    # the joints in row-major order, as boolean and fancy indexing give them (np.take: faster)
+    flat = world.reshape(-1, 3)
+    spheres = _fill(enc.sphere, np.take(flat, np.flatnonzero(valid), axis=0)).data
+    points = _fill(enc.point, np.take(flat, (fk[:, None] * world.shape[1] + bones[bi]).ravel(), axis=0)).data
+    return _Entities(t, memoryview(b_buf), b_off, spheres, [0, *s_end.tolist()], memoryview(m_buf), m_off, points,
                      [0, *p_end.tolist()], [tail[int(h)] for h in (n_points > 0).tolist()], protobuf)
 
 

@@ -45,8 +45,11 @@ def joint_pairs(a: Skeletons, b_pos: np.ndarray, b_valid: np.ndarray, rp: RigidP
         k = -(-n_ok // rp.max_pairs)
         ok = ok & (np.arange(ok.shape[0]) % k == 0)[:, None]
     frames = int(ok.any(axis=1).sum())
-    j = np.broadcast_to(np.arange(a.n_joints), ok.shape)[ok]
-    return a.positions[ok], b_pos[ok], j, frames
+    # the pairs in row-major order, as boolean indexing gives them (np.take is several times faster)
+    idx = np.flatnonzero(ok)
+    j = idx % a.n_joints
+    return (np.take(a.positions.reshape(-1, 3), idx, axis=0), np.take(b_pos.reshape(-1, 3), idx, axis=0), j,
+            frames)
 
 
 def fit_onto(src: Skeletons, dst_pos: np.ndarray, dst_valid: np.ndarray, rp: RigidParams, name: str) -> RigidFit:
