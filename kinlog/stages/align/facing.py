@@ -84,10 +84,13 @@ def relabel(sk: Skeletons, perm: np.ndarray, frames: np.ndarray | None, flag: Co
     sel = np.ones(sk.n_frames, dtype=bool) if frames is None else np.asarray(frames, dtype=bool)
     if not sel.any():
         return sk
+    rows = None if sel.all() else np.flatnonzero(sel)
 
     def perm_arr(a: np.ndarray) -> np.ndarray:
+        if rows is None:  # every frame (np.take: the same elements as indexing, faster)
+            return np.take(a, perm, axis=1)
         out = a.copy()
-        out[sel] = a[sel][:, perm]
+        out[rows] = np.take(np.take(a, rows, axis=0), perm, axis=1)
         return out
 
     corr = sk.correction.copy()

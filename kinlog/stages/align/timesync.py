@@ -274,7 +274,7 @@ class _Tracked:
             return np.zeros((self.positions.shape[0], 0))
         a = np.array([p[0] for p in pairs])
         b = np.array([p[1] for p in pairs])
-        d = np.linalg.norm(self.positions[:, a] - self.positions[:, b], axis=2)
+        d = np.linalg.norm(np.take(self.positions, a, axis=1) - np.take(self.positions, b, axis=1), axis=2)
         d[~(self.ok[:, a] & self.ok[:, b])] = np.nan
         return d
 
