@@ -80,9 +80,9 @@ def interpolate(positions: np.ndarray, valid: np.ndarray, brackets: tuple[np.nda
                 gap_ns: float, rows: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
     """The joints at the geometry's reference times ``rows``: linear between the nearest valid
     samples before and after when those are at most ``gap_ns`` apart, a valid sample itself on
-    an exact hit. positions float64 (n, J, 3), valid bool (n, J) (finite where True),
-    brackets = :func:`valid_brackets` (valid). Returns (float64 (m, J, 3) NaN where missing,
-    bool (m, J))."""
+    an exact hit. positions float64 (n, J, 3) (or (n, J, d): any values per joint), valid bool
+    (n, J) (finite where True), brackets = :func:`valid_brackets` (valid). Returns (float64
+    (m, J, 3) (or d) NaN where missing, bool (m, J))."""
     prev, nxt = brackets
     ts, q = geo.ts, geo.q[rows]
     il, ir, inside = geo.il[rows], geo.ir[rows], geo.inside[rows]
@@ -96,7 +96,7 @@ def interpolate(positions: np.ndarray, valid: np.ndarray, brackets: tuple[np.nda
     span = np.take(ts, nc) - t_pc
     ok = (pp >= 0) & (nx < n) & (span <= gap_ns) & inside[:, None]
     a = np.where(span > 0, (q[:, None] - t_pc) / np.where(span > 0, span, 1.0), 0.0)
-    flat = positions.reshape(n * nj, 3)
+    flat = positions.reshape(n * nj, -1)  # (clean's cross-view pass adds a 4th value per joint)
     cols = np.arange(nj)
     p0 = np.take(flat, pc.astype(np.intp) * nj + cols, axis=0)
     out = np.take(flat, nc.astype(np.intp) * nj + cols, axis=0)

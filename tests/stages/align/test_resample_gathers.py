@@ -45,7 +45,7 @@ def test_interpolate_equals_the_fancy_indexing_version() -> None:
     for trial in range(40):
         n, nj = int(rng.integers(2, 300)), int(rng.integers(1, 8))
         t = np.cumsum(rng.integers(20_000_000, 45_000_000, n)).astype(np.int64)
-        pos = rng.normal(size=(n, nj, 3))
+        pos = rng.normal(size=(n, nj, 4 if trial % 3 == 0 else 3))  # clean's cross-view pass: 4 values
         valid = rng.random((n, nj)) > rng.uniform(0.0, 0.6)
         pos[~valid] = np.nan
         # reference times: some on the sensor's frames (exact hits), some before and after it
