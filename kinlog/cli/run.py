@@ -63,27 +63,36 @@ def run(
     calibration: Path | None = typer.Option(None, "--calibration", help="rig calibration JSON (kinlog calibrate) "
                                             "for align's transforms; overrides \\[align] calibration"),
     reference: str | None = typer.Option(None, "--reference", help=_REFERENCE_HELP),
+    jobs: int = typer.Option(0, "--jobs", "-j", help="steps run at the same time, each in a worker process "
+                             "(0 = 2 where 2+ CPUs are free to use, else 1; 1 = one after the other)"),
 ) -> None:
     """Run clean -> align -> fuse -> report over one session; up-to-date stages are skipped."""
+    from kinlog.pipeline.parallel import default_jobs
     from kinlog.pipeline.runner import run_session
     from kinlog.pipeline.steps import build_steps
 
+    if jobs < 0:
+        raise ParameterError(f"--jobs must be >= 0, got {jobs}")
     pl = _with_calibration(_pipeline(pipeline, reference), calibration)
     con = Console()
     steps = [s.name for s in build_steps(pl)]
     LEDGER.plan(steps)
+    running: dict[str, str] = {}
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=con, transient=True) as bar:
         task = bar.add_task(f"{session}: starting", total=len(steps))
 
         def progress(step: str, event: str, detail: str) -> None:
             if event == "start":
-                bar.update(task, description=f"{session}: {step} ({detail})")
+                running[step] = detail
             else:
+                running.pop(step, None)
                 LEDGER.done(step)
                 bar.advance(task)
+            if running:
+                bar.update(task, description=f"{session}: " + ", ".join(f"{s} ({d})" for s, d in running.items()))
 
-        result = run_session(pl, session, force=force, rrd=rrd, progress=progress)
+        result = run_session(pl, session, force=force, rrd=rrd, progress=progress, jobs=jobs or default_jobs())
     t = Table("step", "status", "why", "seconds", title=f"{session} with pipeline {pl.name!r}")
     for s in result.stages:
         style = "green" if s.status == "ran" else "dim"

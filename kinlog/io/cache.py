@@ -83,6 +83,12 @@ class SeriesCache:
             self.bytes -= s
         return value
 
+    def entries(self) -> list[tuple[tuple[FileKey, Hashable], Any]]:
+        """((file key, what), value) of every entry, least recently used first (a forked worker
+        of ``kinlog.pipeline.parallel`` hands the ones it added back to the runner, which
+        ``put``s them)."""
+        return [(k, v) for k, (v, _) in self._entries.items()]
+
     def forget(self, path: str) -> None:
         """Drop every entry of the file at ``path`` (resolved, as in ``file_key``)."""
         self._drop(lambda k: k[0][0] == path)

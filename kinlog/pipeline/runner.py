@@ -51,6 +51,8 @@ class StageRun:
         seconds: wall time of the step (0 when skipped).
         output: the step's main output file.
         summary: the task's summary dict (empty when skipped).
+        cpu_seconds: CPU time of the process that ran the step, over the step (0 when skipped;
+            with ``jobs`` > 1 the worker's).
     """
 
     stage: str
@@ -59,6 +61,7 @@ class StageRun:
     seconds: float
     output: str
     summary: dict[str, Any] = field(default_factory=dict)
+    cpu_seconds: float = 0.0
 
 
 @dataclass
@@ -163,15 +166,18 @@ def run_session(
     rrd: bool = True,
     progress: Progress | None = None,
     tasks: Mapping[str, Callable[..., Any]] | None = None,
+    jobs: int = 1,
 ) -> SessionRun:
     """``run_steps`` under the session's lock (one writer per session, ``kinlog.pipeline.lock``),
     after the pipeline is checked against the data (``kinlog.pipeline.preflight``; not when every
     step is up to date: a no-op re-run reads no data) and the temporaries of killed runs are
-    removed; nothing is written when a check fails.
+    removed; nothing is written when a check fails. ``jobs``: as in ``run_steps``.
 
     Raises OutputError when another run holds the session; as ``run_steps`` otherwise.
     """
     sdir = Path(session_dir)
+    if jobs < 1:
+        raise ParameterError(f"jobs must be >= 1, got {jobs}")
     _check_session_folder(sdir)
     table = _task_table(tasks)
     check = table.get("preflight")  # a test's table of fake tasks has none
@@ -179,7 +185,7 @@ def run_session(
         check(pipeline, sdir / RAW)
     with session_lock(sdir):
         remove_stale_temporaries(sdir)
-        return run_steps(pipeline, sdir, force=force, rrd=rrd, progress=progress, tasks=table)
+        return run_steps(pipeline, sdir, force=force, rrd=rrd, progress=progress, tasks=table, jobs=jobs)
 
 
 def _up_to_date(pipeline: Pipeline, sdir: Path, table: Mapping[str, Callable[..., Any]], *, force: bool,
@@ -245,6 +251,7 @@ def run_steps(
     progress: Progress | None = None,
     tasks: Mapping[str, Callable[..., Any]] | None = None,
     steps: list[Step] | None = None,
+    jobs: int = 1,
 ) -> SessionRun:
     """Walk the pipeline's steps (``build_steps``) over ``session_dir``, skipping up-to-date ones.
 
@@ -256,17 +263,29 @@ def run_steps(
         progress: called as ``progress(step, event, detail)``.
         tasks: task name -> task function, replacing the real ones (tests).
         steps: the steps to walk instead of ``build_steps(pipeline)``.
+        jobs: steps run at the same time, each in a forked worker process
+            (``kinlog.pipeline.parallel``; the same files as with 1); 1 walks them in order in
+            this process.
 
     Raises:
         InputError: the folder or its ``raw.mcap`` is missing; any KinlogError of a stage.
+        ParameterError: ``jobs`` below 1.
     """
     t_start = time.perf_counter()
     sdir = Path(session_dir)
     _check_session_folder(sdir)
     _check_calibration(pipeline)
+    if jobs < 1:
+        raise ParameterError(f"jobs must be >= 1, got {jobs}")
     walk = _Walk(sdir, _task_table(tasks), pipeline.name, rrd, force, progress or _quiet, _read_run_record(sdir))
+    todo = steps if steps is not None else build_steps(pipeline)
     with series_cache():  # each file decoded at most once, a step's series handed to the next (kinlog.io.cache)
-        runs = [walk.run(step) for step in (steps if steps is not None else build_steps(pipeline))]
+        if jobs == 1:
+            runs = [walk.run(step) for step in todo]
+        else:
+            from kinlog.pipeline.parallel import run_parallel
+
+            runs = run_parallel(walk, todo, jobs)
     report = sdir / REPORT_JSON
     run = SessionRun(
         session_dir=str(sdir), session_id=_session_id(sdir), pipeline=pipeline.name, stages=runs,
@@ -291,40 +310,64 @@ class _Walk:
     record: dict[str, Any]
     hashes: _Hashes = field(default_factory=lambda: _Hashes())
     ran: bool = False  # some step ran: a step without provenance (the report) is then stale
+    reasons: dict[str, str] = field(default_factory=dict)  # why each started step runs
 
     def run(self, step: Step) -> StageRun:
         """Skip or run one step. Interrupted (Ctrl-C, SIGTERM: a BaseException that is not an
         Exception) after the step's files were renamed into place but before it was reported
         finished, the step is still reported finished (``progress(step, "ran", ...)``) before the
         interruption goes on: what the exit line calls finished is what is on disk."""
-        out = self.sdir / step.output
-        rrd_path = self.rrd_path(step)
-        files = [p for p in (out, rrd_path) if p is not None]
-        before = _versions(files)
+        before = self.versions(step)
         try:
-            return self._run(step, out, rrd_path)
+            skipped = self.begin(step)
+            if skipped is not None:
+                return skipped
+            t0, c0 = time.perf_counter(), time.process_time()
+            summary = self.invoke(step)
+            return self.finish(step, summary, time.perf_counter() - t0, time.process_time() - c0)
         except Exception:
             raise
         except BaseException:
-            after = _versions(files)
-            if all(after[p] is not None and after[p] != before[p] for p in files):  # every file is new
-                self.notify(step.name, "ran", "written before the interruption")
+            self.written_anyway(step, before)
             raise
 
-    def _run(self, step: Step, out: Path, rrd_path: Path | None) -> StageRun:
-        fresh, why = (False, "forced") if self.force else self.freshness(step, rrd_path)
+    def versions(self, step: Step) -> dict[Path, tuple[str, int, int, int] | None]:
+        """The identities of the step's files now (its output and its .rrd), to tell afterwards
+        which ones it renamed into place (``written_anyway``)."""
+        return _versions([p for p in (self.sdir / step.output, self.rrd_path(step)) if p is not None])
+
+    def written_anyway(self, step: Step, before: Mapping[Path, tuple[str, int, int, int] | None]) -> bool:
+        """Report the step finished when every one of its files is new since ``before`` (it was
+        interrupted after renaming them into place); returns whether it was."""
+        after = _versions(list(before))
+        if all(after[p] is not None and after[p] != before[p] for p in before):
+            self.notify(step.name, "ran", "written before the interruption")
+            return True
+        return False
+
+    def begin(self, step: Step) -> StageRun | None:
+        """The skipped StageRun of an up-to-date step (reported ``skipped``), or None after
+        reporting that it starts."""
+        fresh, why = (False, "forced") if self.force else self.freshness(step, self.rrd_path(step))
         if fresh:
             self.notify(step.name, "skipped", why)
             log.info("%s: %s skipped (%s)", self.sdir, step.name, why)
-            return StageRun(step.name, "skipped", why, 0.0, str(out))
+            return StageRun(step.name, "skipped", why, 0.0, str(self.sdir / step.output))
+        self.reasons[step.name] = why
         self.notify(step.name, "start", why)
-        t0 = time.perf_counter()
-        summary = self.call(step, rrd_path)
-        dt = time.perf_counter() - t0
+        return None
+
+    def finish(self, step: Step, summary: Any, seconds: float, cpu: float) -> StageRun:
+        """The StageRun of a step whose task returned ``summary`` after ``seconds`` of wall time
+        and ``cpu`` seconds of CPU time."""
+        out = self.sdir / step.output
+        if not step.has_provenance:  # the report: run.json keeps the inputs it was made from
+            self.record[step.name] = {"inputs": self.inputs(step), "options": params_json(step.params), "rrd": self.rrd}
         self.hashes.forget(out)
         self.ran = True
-        self.notify(step.name, "ran", f"{dt:.2f} s")
-        return StageRun(step.name, "ran", why, dt, str(out), _plain(summary))
+        self.notify(step.name, "ran", f"{seconds:.2f} s")
+        return StageRun(step.name, "ran", self.reasons.pop(step.name, ""), seconds, str(out), _plain(summary),
+                        round(cpu, 3))
 
     def rrd_path(self, step: Step) -> Path | None:
         """The step's .rrd when rerun logs are wanted: named after the output (clean.rrd,
@@ -337,14 +380,13 @@ class _Walk:
         return _report_is_fresh(self.sdir, self.record.get(step.name), self.inputs(step), params_json(step.params),
                                 self.rrd, self.ran)
 
-    def call(self, step: Step, rrd_path: Path | None) -> Any:
-        if not step.has_provenance:  # the report: the folder and its options; run.json keeps its inputs
-            summary = self.table[step.task](self.sdir, step.params, rrd=self.rrd, pipeline=self.pipeline)
-            self.record[step.name] = {"inputs": self.inputs(step), "options": params_json(step.params), "rrd": self.rrd}
-            return summary
+    def invoke(self, step: Step) -> Any:
+        """Call the step's task (the report: with the folder and its options); its summary."""
+        if not step.has_provenance:
+            return self.table[step.task](self.sdir, step.params, rrd=self.rrd, pipeline=self.pipeline)
         paths = {key: self.sdir / name for key, name in step.paths}
         return self.table[step.task](self.sdir / step.inputs[0], self.sdir / step.output, step.params,
-                                     rrd_path=rrd_path, pipeline=self.pipeline, **paths)
+                                     rrd_path=self.rrd_path(step), pipeline=self.pipeline, **paths)
 
     def inputs(self, step: Step) -> dict[str, str]:
         """name -> SHA-256 of the step's inputs that exist."""
