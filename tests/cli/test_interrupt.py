@@ -67,10 +67,11 @@ def _interrupt_line(err: str, name: str) -> str:
     return lines[0]
 
 
+@pytest.mark.parametrize("jobs", ["1", "2"])
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_run_interrupted_during_align(session_template, tmp_path, sig, code):
+def test_run_interrupted_during_align(session_template, tmp_path, sig, code, jobs):
     s = copy_raw(session_template, tmp_path / "S")
-    proc = _spawn("run", str(PAPER), str(s), "--no-rrd")
+    proc = _spawn("run", str(PAPER), str(s), "--no-rrd", "--jobs", jobs)
     _wait_for(lambda: (s / "clean.mcap").exists(), proc)  # clean done: align is running
     proc.send_signal(sig)
     _out, err = proc.communicate(timeout=60)
@@ -105,7 +106,7 @@ def test_batch_interrupted(session_template, tmp_path):
 
 def test_killed_run_leftovers_removed_by_next_run(session_template, tmp_path):
     s = copy_raw(session_template, tmp_path / "S")
-    proc = _spawn("run", str(PAPER), str(s), "--no-rrd")
+    proc = _spawn("run", str(PAPER), str(s), "--no-rrd", "--jobs", "1")
     _wait_for(lambda: bool(_temporaries(s)), proc)  # a stage is writing its output
     proc.kill()
     proc.wait(timeout=30)
@@ -116,6 +117,39 @@ def test_killed_run_leftovers_removed_by_next_run(session_template, tmp_path):
     assert done.returncode == 0, done.stderr.decode()
     assert _temporaries(s) == []
     assert (s / "fused.mcap").exists()
+
+
+def _lock_free(folder: Path) -> bool:
+    import fcntl
+
+    with open(folder / ".kinlog.lock", "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return False
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return True
+
+
+def test_killed_parallel_run_takes_its_workers_with_it(session_template, tmp_path):
+    """--jobs 2, the runner SIGKILLed while a worker writes: the workers (sent SIGTERM by the
+    kernel) remove their temporaries and end, and with them goes the session's lock (they hold
+    its descriptor); the next run completes."""
+    s = copy_raw(session_template, tmp_path / "S")
+    proc = _spawn("run", str(PAPER), str(s), "--no-rrd", "--jobs", "2")
+    _wait_for(lambda: bool(_temporaries(s)), proc)  # a worker is writing its output
+    assert all(f".tmp-{proc.pid}" not in n for n in _temporaries(s))  # the runner itself writes none
+    proc.kill()
+    proc.wait(timeout=30)
+    t0 = time.monotonic()
+    while not _lock_free(s):
+        assert time.monotonic() - t0 < 60, "the workers of a killed run still hold the session"
+        time.sleep(0.05)
+    assert _temporaries(s) == []
+    done = subprocess.run([sys.executable, "-m", "kinlog.cli", "run", str(PAPER), str(s), "--no-rrd", "--jobs", "2"],
+                          capture_output=True, env={**os.environ, "RERUN_ANALYTICS": "false"}, cwd=REPO, timeout=300)
+    assert done.returncode == 0, done.stderr.decode()
+    assert _temporaries(s) == [] and (s / "report.json").exists()
 
 
 def test_interrupted_single_command(session_template, tmp_path):
