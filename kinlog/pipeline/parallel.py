@@ -167,6 +167,7 @@ class _Run:
             if skipped is not None:
                 self.results[i] = skipped
                 continue
+            _import(self.walk.modules(step))
             _verify_inputs(self.walk.sdir, step)
             before = self.walk.versions(step)
             pid, fd = _fork(lambda step=step: self.walk.invoke(step))  # type: ignore[misc]

@@ -132,6 +132,19 @@ def preflight_task(*args: Any, **kwargs: Any) -> Any:
     return preflight(*args, **kwargs)
 
 
+# What each real task imports on first use: (always, when the step writes rerun logs). With
+# jobs > 1 the runner imports them before it forks the step (kinlog.pipeline.parallel), once,
+# instead of each worker importing them again.
+TASK_IMPORTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "clean": (("kinlog.tasks.clean",), ("kinlog.viz.clean", "kinlog.viz.session")),
+    "align": (("kinlog.tasks.align",), ("kinlog.viz.align", "kinlog.viz.session")),
+    "realign": (("kinlog.tasks.realign", "kinlog.tasks.align"), ("kinlog.viz.align", "kinlog.viz.session")),
+    "fuse": (("kinlog.tasks.fuse",), ("kinlog.viz.fuse", "kinlog.viz.session", "kinlog.viz.level")),
+    "report": (("kinlog.report", "kinlog.report.build", "kinlog.report.figures", "kinlog.report.markdown"),
+               ("kinlog.viz.report",)),
+}
+
+
 def default_tasks() -> dict[str, Callable[..., Any]]:
     """The real task functions by task name (``Step.task``), each imported on first use."""
     return {"clean": clean_task, "align": align_task, "realign": realign_task, "fuse": fuse_task,
@@ -368,6 +381,15 @@ class _Walk:
         self.notify(step.name, "ran", f"{seconds:.2f} s")
         return StageRun(step.name, "ran", self.reasons.pop(step.name, ""), seconds, str(out), _plain(summary),
                         round(cpu, 3))
+
+    def modules(self, step: Step) -> tuple[str, ...]:
+        """The modules the step's task imports on first use (``TASK_IMPORTS``; none for a task
+        the caller gave)."""
+        if self.table.get(step.task) is not default_tasks().get(step.task):
+            return ()
+        always, rrd = TASK_IMPORTS.get(step.task, ((), ()))
+        logs = self.rrd_path(step) is not None or (not step.has_provenance and self.rrd)
+        return always + rrd if logs else always
 
     def rrd_path(self, step: Step) -> Path | None:
         """The step's .rrd when rerun logs are wanted: named after the output (clean.rrd,
