@@ -219,12 +219,31 @@ def _child(session: str, pipeline_path: str, trace: bool) -> None:
                       "stages": {s.stage: round(s.seconds, 2) for s in run.stages}}))
 
 
+def _tree_mb(pid: int) -> float:
+    """Memory of process ``pid`` and its descendants (``kinlog run --jobs 2``'s workers): the
+    sum of their PSS (a forked worker's pages shared with its parent counted once, in shares),
+    or of their RSS where /proc has no smaps_rollup."""
+    total, todo = 0.0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            rollup = Path(f"/proc/{p}/smaps_rollup")
+            text = rollup.read_text() if rollup.exists() else Path(f"/proc/{p}/status").read_text()
+            key = "Pss:" if rollup.exists() else "VmRSS:"
+            total += next((int(ln.split()[1]) for ln in text.splitlines() if ln.startswith(key)), 0) / 1024
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:  # it ended meanwhile
+            continue
+    return total
+
+
 def _watch(cmd: list[str], env: dict[str, str], guard_mb: float) -> tuple[int, str, str, float, bool]:
-    """Run ``cmd``, sampling its RSS from /proc; kill it above ``guard_mb`` (protects a shared
-    machine). Returns (returncode, stdout, stderr, sampled peak MB, killed)."""
+    """Run ``cmd``, sampling the memory of it and its worker processes (``_tree_mb``); kill it
+    above ``guard_mb`` (protects a shared machine). Returns (returncode, stdout, stderr,
+    sampled peak MB, killed)."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     peak, killed = 0.0, False
-    status = Path(f"/proc/{proc.pid}/status")
     out_chunks: list[str] = []
     err_chunks: list[str] = []
     import threading
@@ -234,12 +253,7 @@ def _watch(cmd: list[str], env: dict[str, str], guard_mb: float) -> tuple[int, s
     for r in readers:
         r.start()
     while proc.poll() is None:
-        try:
-            for line in status.read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    peak = max(peak, int(line.split()[1]) / 1024)
-        except OSError:
-            pass
+        peak = max(peak, _tree_mb(proc.pid))
         if peak > guard_mb:
             proc.kill()
             killed = True

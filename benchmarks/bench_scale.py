@@ -19,7 +19,9 @@ Cases (issue 18 targets), all measured in one run of this script:
 3. ``kinlog run default S/`` (the CLI as a user runs it: rerun logs and report on, imports
    counted) on 5-sensor sessions of ``--run-minutes`` (default 1, 5, 20 and 60 minutes), each
    in a fresh interpreter watched by this one (killed above ``--guard-mb``, default 6000 MB):
-   CPU, wall and peak RSS (the child's own ``VmHWM``), then how peak RSS grows per
+   CPU (the runner's and its ``--jobs`` workers', ``RUSAGE_CHILDREN``), wall and peak memory (the
+   child's own ``VmHWM``, or the sampled PSS of it and its workers together when higher: the
+   CLI's default is ``--jobs 2``), then how peak memory grows per
    session-minute between the lengths (flat when the stages work in time chunks) and the
    1-hour row against its targets (<= 60 s wall, <= 1.5 GB). The header prints each stage's
    ``chunk_s`` where the pipeline has one ("whole session" where it has none), so the same
@@ -203,9 +205,11 @@ try:
 except SystemExit as ex:
     code = ex.code if isinstance(ex.code, int) else int(ex.code is not None)
 hwm = [int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmHWM:")]
+import resource
+ch = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers of --jobs 2 (kinlog.pipeline.parallel)
 with open(out, "w") as fh:
-    json.dump({"cpu": time.process_time() - c0, "wall": time.perf_counter() - w0, "code": code,
-               "rss_mb": hwm[0] / 1024 if hwm else float("nan")}, fh)
+    json.dump({"cpu": time.process_time() - c0 + ch.ru_utime + ch.ru_stime, "wall": time.perf_counter() - w0,
+               "code": code, "rss_mb": hwm[0] / 1024 if hwm else float("nan")}, fh)
 sys.exit(code)
 """
 
@@ -236,8 +240,9 @@ def run_once(minutes: float, guard_mb: float) -> dict:
             [sys.executable, "-c", RUN_CHILD, str(out), str(session)], env, guard_mb)
         wall = time.perf_counter() - t0
         res = json.loads(out.read_text()) if out.is_file() else {}
+    # the runner's own peak, or the sampled peak of it and its workers together (--jobs 2) when higher
     row = {"minutes": minutes, "cpu": res.get("cpu", float("nan")), "wall": res.get("wall", wall),
-           "rss_mb": res.get("rss_mb", sampled), "simulated_s": t_sim}
+           "rss_mb": max(res.get("rss_mb", 0.0), sampled), "simulated_s": t_sim}
     if killed or code != 0:
         why = (f"killed at {sampled:.0f} MB RSS (guard {guard_mb:g} MB)" if killed else
                f"exit {code}: " + (stderr.strip().splitlines() or ["?"])[-1][:200])
