@@ -59,8 +59,9 @@ class DemoResult:
     view_command: list[str] = field(default_factory=list)
 
 
-def run_demo(out: Path | None = None, *, force: bool = False) -> DemoResult:
-    """Copy the demo recording into a fresh folder, run the default pipeline and the report.
+def run_demo(out: Path | None = None, *, force: bool = False, jobs: int | None = None) -> DemoResult:
+    """Copy the demo recording into a fresh folder, run the default pipeline and the report
+    (``jobs`` steps at a time, ``run_session``; None: ``kinlog.pipeline.parallel.default_jobs``).
 
     Raises:
         InputError: the demo recording or the default pipeline is not shipped.
@@ -68,6 +69,7 @@ def run_demo(out: Path | None = None, *, force: bool = False) -> DemoResult:
         KinlogError: whatever a stage raises.
     """
     from kinlog.pipeline.config import load_pipeline
+    from kinlog.pipeline.parallel import default_jobs
     from kinlog.pipeline.runner import run_session
     from kinlog.viz.blueprint import BLUEPRINT_FILE, save_blueprint, view_command
 
@@ -77,7 +79,7 @@ def run_demo(out: Path | None = None, *, force: bool = False) -> DemoResult:
     shutil.copyfile(raw, folder / "raw.mcap")
     if raw.with_suffix(".rrd").is_file():  # the recording's own /raw log, when shipped with it
         shutil.copyfile(raw.with_suffix(".rrd"), folder / "raw.rrd")
-    run = run_session(pipeline, folder, force=force)
+    run = run_session(pipeline, folder, force=force, jobs=jobs or default_jobs())
     bp = save_blueprint(folder / BLUEPRINT_FILE)
     files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
     report = Path(run.report_json) if run.report_json else (folder / "report.json")

@@ -48,7 +48,7 @@ import signal
 import sys
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -170,7 +170,8 @@ class _Run:
             _import(self.walk.modules(step))
             _verify_inputs(self.walk.sdir, step)
             before = self.walk.versions(step)
-            pid, fd = _fork(lambda step=step: self.walk.invoke(step))  # type: ignore[misc]
+            later = any(self.results[j] is None and j not in self.workers for j in range(len(self.steps)) if j != i)
+            pid, fd = _fork(lambda step=step: self.walk.invoke(step), hand_back=later)  # type: ignore[misc]
             self.workers[i] = _Worker(i, pid, fd, before)
             self.selector.register(fd, selectors.EVENT_READ, i)
 
@@ -235,14 +236,15 @@ class _Run:
 # --- the runner's side ---------------------------------------------------------------------
 
 
-def _fork(task: Callable[[], Any]) -> tuple[int, int]:
-    """Fork a child that runs ``task`` and sends its outcome through a pipe; (pid, read end)."""
+def _fork(task: Callable[[], Any], *, hand_back: bool) -> tuple[int, int]:
+    """Fork a child that runs ``task`` and sends its outcome through a pipe (the series it
+    decoded or wrote only with ``hand_back``: a step is still to come); (pid, read end)."""
     parent = os.getpid()
     rfd, wfd = os.pipe()
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child (its coverage is not collected)
         os.close(rfd)
-        _child(task, wfd, parent)
+        _child(task, wfd, parent, hand_back)
     os.close(wfd)
     return pid, rfd
 
@@ -276,7 +278,7 @@ def _ended(status: int) -> str:
     return f"exited with status {os.waitstatus_to_exitcode(status)}"
 
 
-def _import(modules: list[str]) -> None:
+def _import(modules: Iterable[str]) -> None:
     """Import in the runner what a child imported (the children forked later start with them)."""
     import importlib
 
@@ -317,7 +319,7 @@ def _on_sigterm(_signum: int, _frame: FrameType | None) -> None:
     raise _Stopped
 
 
-def _child(task: Callable[[], Any], wfd: int, parent: int) -> NoReturn:  # pragma: no cover - in the child
+def _child(task: Callable[[], Any], wfd: int, parent: int, hand_back: bool) -> NoReturn:  # pragma: no cover
     """Run ``task`` in the forked child, send its outcome, and end without running the
     runner's exit code (``os._exit``: its locks, its console, its atexit handlers are not ours)."""
     code = 0
@@ -327,7 +329,7 @@ def _child(task: Callable[[], Any], wfd: int, parent: int) -> NoReturn:  # pragm
         _die_with(parent)
         # the runner's console may be a live display whose lock one of its threads held at the fork
         sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
-        outcome = _outcome(task)
+        outcome = _outcome(task, hand_back)
         with os.fdopen(wfd, "wb") as fh:
             pickle.dump(outcome, fh, protocol=pickle.HIGHEST_PROTOCOL)
     except BaseException:  # noqa: BLE001 - stopped, or the runner stopped reading: nothing to send
@@ -346,9 +348,9 @@ def _die_with(parent: int) -> None:  # pragma: no cover - in the child
         raise _Stopped
 
 
-def _outcome(task: Callable[[], Any]) -> tuple[Any, ...]:  # pragma: no cover - in the child
-    """("ok", plain summary, wall and CPU seconds, new cache entries, new module names),
-    ("error", exception) or ("stopped", None)."""
+def _outcome(task: Callable[[], Any], hand_back: bool) -> tuple[Any, ...]:  # pragma: no cover - in the child
+    """("ok", plain summary, wall and CPU seconds, new cache entries (with ``hand_back``), new
+    module names), ("error", exception) or ("stopped", None)."""
     from kinlog.pipeline.runner import _plain
 
     keys = {k for k, _ in CACHE.entries()}
@@ -361,7 +363,7 @@ def _outcome(task: Callable[[], Any]) -> tuple[Any, ...]:  # pragma: no cover - 
     except _Stopped:
         return ("stopped", None)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
-    added = [(k, v) for k, v in CACHE.entries() if k not in keys]
+    added = [(k, v) for k, v in CACHE.entries() if k not in keys] if hand_back else []
     return ("ok", summary, seconds, cpu, added, [m for m in sys.modules if m not in modules])
 
 
