@@ -63,16 +63,14 @@ def run(
     calibration: Path | None = typer.Option(None, "--calibration", help="rig calibration JSON (kinlog calibrate) "
                                             "for align's transforms; overrides \\[align] calibration"),
     reference: str | None = typer.Option(None, "--reference", help=_REFERENCE_HELP),
-    jobs: int = typer.Option(0, "--jobs", "-j", help="steps run at the same time, each in a worker process "
-                             "(0 = 2 where 2+ CPUs are free to use, else 1; 1 = one after the other)"),
+    jobs: str = typer.Option("auto", "--jobs", "-j", help="steps run at the same time, each in a worker process "
+                             "(auto = 2 where 2+ CPUs are free to use, else 1; 1 = one after the other)"),
 ) -> None:
     """Run clean -> align -> fuse -> report over one session; up-to-date stages are skipped."""
-    from kinlog.pipeline.parallel import default_jobs
     from kinlog.pipeline.runner import run_session
     from kinlog.pipeline.steps import build_steps
 
-    if jobs < 0:
-        raise ParameterError(f"--jobs must be >= 0, got {jobs}")
+    n_jobs = _jobs(jobs)
     pl = _with_calibration(_pipeline(pipeline, reference), calibration)
     con = Console()
     steps = [s.name for s in build_steps(pl)]
@@ -92,7 +90,7 @@ def run(
             if running:
                 bar.update(task, description=f"{session}: " + ", ".join(f"{s} ({d})" for s, d in running.items()))
 
-        result = run_session(pl, session, force=force, rrd=rrd, progress=progress, jobs=jobs or default_jobs())
+        result = run_session(pl, session, force=force, rrd=rrd, progress=progress, jobs=n_jobs)
     t = Table("step", "status", "why", "seconds", title=f"{session} with pipeline {pl.name!r}")
     for s in result.stages:
         style = "green" if s.status == "ran" else "dim"
@@ -104,6 +102,19 @@ def run(
         con.print(f"reference sensor: {ref}")
     if result.report_json:
         con.print(f"report: {result.report_json}")
+
+
+def _jobs(value: str) -> int:
+    """``--jobs``: a count of steps at a time (>= 1), or ``auto`` (``kinlog.pipeline.parallel.default_jobs``).
+    A string option: typer converts an int through pydantic, a fifth of a no-op run's start-up."""
+    text = value.strip().lower()
+    if text == "auto":
+        from kinlog.pipeline.parallel import default_jobs
+
+        return default_jobs()
+    if not text.isdigit() or int(text) < 1:
+        raise ParameterError(f"--jobs: give a number of steps at a time (1, 2, ...) or auto, got {value!r}")
+    return int(text)
 
 
 def _chosen_reference(result: Any) -> str:

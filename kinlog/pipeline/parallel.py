@@ -11,14 +11,17 @@ a time, then ``fuse.awf``, then the report. Of the ready steps, the one with the
 of steps after it starts first (ties in step order).
 
 The runner's process only decides and waits: it judges each step's freshness when the steps
-before it are done (``_Walk.begin``, as the sequential walk does), and forks a child for each
-step that runs (``os.fork``: the child starts with the runner's imported modules and decoded
-series, ``kinlog.io.cache``). The child runs the task, which writes its files as in the
-sequential walk (atomic renames), and sends back its summary, its wall time, the series it
-decoded or wrote and the modules it imported; the runner keeps the series for the steps after
-it (a chain still decodes each file at most once) and imports the modules (later children do
-not import them again). Every step computes on the same arrays as with ``jobs=1``, so the
-files are byte-identical (tests/pipeline/test_parallel.py).
+before it are done (``_Walk.begin``, as the sequential walk does), imports the modules the
+step's task will need (``runner.import_task_modules``: once here rather than in every worker)
+and checks its input files (``kinlog.io.peek.verify_file``, which also hashes them), and forks
+a child for the step (``os.fork``: the child starts with all of that and with the runner's
+decoded series, ``kinlog.io.cache``). The child runs the task, which writes its files as in
+the sequential walk (atomic renames), and sends back its summary, its wall and CPU time and
+the series it decoded or wrote; the runner keeps the series for the steps after it (a chain
+still decodes each file at most once). Every step computes on the same arrays as with
+``jobs=1``, so the files are byte-identical (tests/pipeline/test_parallel.py). The runner
+itself computes nothing: a process forked from one that ran OpenMP code (GNU libgomp, as
+scikit-learn's wheels bring) hangs in its next parallel region; kinlog's stages run none.
 
 What the sequential walk guarantees still holds:
 
@@ -40,7 +43,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import multiprocessing
 import os
 import pickle
 import selectors
@@ -48,7 +50,7 @@ import signal
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -74,7 +76,8 @@ def default_jobs() -> int:
     """Steps at a time when none is asked for: 2 where this process may use 2 or more CPUs; 1
     inside a worker of a process pool (``kinlog batch`` runs sessions side by side already, and
     Dask's workers are such processes) and where processes cannot fork."""
-    if not hasattr(os, "fork") or multiprocessing.parent_process() is not None:
+    mp = sys.modules.get("multiprocessing")  # a pool's worker has it imported; a no-op re-run must not import it
+    if not hasattr(os, "fork") or (mp is not None and mp.parent_process() is not None):
         return 1
     try:
         cpus = len(os.sched_getaffinity(0))
@@ -167,7 +170,7 @@ class _Run:
             if skipped is not None:
                 self.results[i] = skipped
                 continue
-            _import(self.walk.modules(step))
+            self.walk.preload(step)
             _verify_inputs(self.walk.sdir, step)
             before = self.walk.versions(step)
             later = any(self.results[j] is None and j not in self.workers for j in range(len(self.steps)) if j != i)
@@ -203,11 +206,9 @@ class _Run:
         elif outcome[0] == "error":
             self.failures[w.index] = outcome[1]
         else:
-            _, summary, seconds, cpu, added, modules = outcome
+            _, summary, seconds, cpu, added = outcome
             for (key, what), value in added:
                 CACHE.put(key, what, value)
-            if any(self.results[i] is None and i not in self.workers for i in range(len(self.steps))):
-                _import(modules)  # for the children still to come
             self.results[w.index] = self.walk.finish(step, summary, seconds, cpu)
         del self.workers[w.index]
 
@@ -278,19 +279,6 @@ def _ended(status: int) -> str:
     return f"exited with status {os.waitstatus_to_exitcode(status)}"
 
 
-def _import(modules: Iterable[str]) -> None:
-    """Import in the runner what a child imported (the children forked later start with them)."""
-    import importlib
-
-    for name in modules:
-        if name in sys.modules:
-            continue
-        try:
-            importlib.import_module(name)
-        except Exception as err:  # noqa: BLE001 - a warm-up only: the child that needs it imports it itself
-            log.debug("not preloaded: %s (%s)", name, err)
-
-
 def _signal(pid: int, sig: int) -> None:
     with contextlib.suppress(ProcessLookupError):  # it has ended already
         os.kill(pid, sig)
@@ -349,12 +337,11 @@ def _die_with(parent: int) -> None:  # pragma: no cover - in the child
 
 
 def _outcome(task: Callable[[], Any], hand_back: bool) -> tuple[Any, ...]:  # pragma: no cover - in the child
-    """("ok", plain summary, wall and CPU seconds, new cache entries (with ``hand_back``), new
-    module names), ("error", exception) or ("stopped", None)."""
+    """("ok", plain summary, wall and CPU seconds, new cache entries (with ``hand_back``)),
+    ("error", exception) or ("stopped", None)."""
     from kinlog.pipeline.runner import _plain
 
     keys = {k for k, _ in CACHE.entries()}
-    modules = set(sys.modules)
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         summary = _plain(task())
@@ -364,7 +351,7 @@ def _outcome(task: Callable[[], Any], hand_back: bool) -> tuple[Any, ...]:  # pr
         return ("stopped", None)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     added = [(k, v) for k, v in CACHE.entries() if k not in keys] if hand_back else []
-    return ("ok", summary, seconds, cpu, added, [m for m in sys.modules if m not in modules])
+    return ("ok", summary, seconds, cpu, added)
 
 
 def _portable(err: Exception) -> Exception:

@@ -132,17 +132,36 @@ def preflight_task(*args: Any, **kwargs: Any) -> Any:
     return preflight(*args, **kwargs)
 
 
-# What each real task imports on first use: (always, when the step writes rerun logs). With
-# jobs > 1 the runner imports them before it forks the step (kinlog.pipeline.parallel), once,
-# instead of each worker importing them again.
-TASK_IMPORTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "clean": (("kinlog.tasks.clean",), ("kinlog.viz.clean", "kinlog.viz.session")),
-    "align": (("kinlog.tasks.align",), ("kinlog.viz.align", "kinlog.viz.session")),
-    "realign": (("kinlog.tasks.realign", "kinlog.tasks.align"), ("kinlog.viz.align", "kinlog.viz.session")),
-    "fuse": (("kinlog.tasks.fuse",), ("kinlog.viz.fuse", "kinlog.viz.session", "kinlog.viz.level")),
-    "report": (("kinlog.report", "kinlog.report.build", "kinlog.report.figures", "kinlog.report.markdown"),
-               ("kinlog.viz.report",)),
-}
+def import_task_modules(task: str, logs: bool) -> None:
+    """Import what the real ``task`` imports on first use (and its rerun-log modules when
+    ``logs``). With jobs > 1 the runner does it before it forks a step (kinlog.pipeline.parallel),
+    once, instead of every worker importing them again; the modules are named here, not built
+    from strings, so the layer checks see them."""
+    # each import is for its side effect: the module loaded in this process
+    if task == "clean":
+        import kinlog.tasks.clean  # noqa: F401
+    if task in ("align", "realign"):
+        import kinlog.tasks.align  # noqa: F401
+        import kinlog.tasks.realign  # noqa: F401
+    if task == "fuse":
+        import kinlog.tasks.fuse  # noqa: F401
+    if task == "report":
+        import kinlog.report  # noqa: F401
+        import kinlog.report.build  # noqa: F401
+        import kinlog.report.figures  # noqa: F401
+        import kinlog.report.markdown  # noqa: F401
+    if not logs:
+        return
+    import kinlog.viz.session  # noqa: F401
+    if task == "clean":
+        import kinlog.viz.clean  # noqa: F401
+    if task in ("align", "realign"):
+        import kinlog.viz.align  # noqa: F401
+    if task == "fuse":
+        import kinlog.viz.fuse  # noqa: F401
+        import kinlog.viz.level  # noqa: F401
+    if task == "report":
+        import kinlog.viz.report  # noqa: F401
 
 
 def default_tasks() -> dict[str, Callable[..., Any]]:
@@ -382,14 +401,11 @@ class _Walk:
         return StageRun(step.name, "ran", self.reasons.pop(step.name, ""), seconds, str(out), _plain(summary),
                         round(cpu, 3))
 
-    def modules(self, step: Step) -> tuple[str, ...]:
-        """The modules the step's task imports on first use (``TASK_IMPORTS``; none for a task
-        the caller gave)."""
-        if self.table.get(step.task) is not default_tasks().get(step.task):
-            return ()
-        always, rrd = TASK_IMPORTS.get(step.task, ((), ()))
-        logs = self.rrd_path(step) is not None or (not step.has_provenance and self.rrd)
-        return always + rrd if logs else always
+    def preload(self, step: Step) -> None:
+        """Import the modules the step's real task imports on first use (``import_task_modules``;
+        nothing for a task the caller gave)."""
+        if self.table.get(step.task) is default_tasks().get(step.task):
+            import_task_modules(step.task, self.rrd_path(step) is not None or (not step.has_provenance and self.rrd))
 
     def rrd_path(self, step: Step) -> Path | None:
         """The step's .rrd when rerun logs are wanted: named after the output (clean.rrd,

@@ -87,3 +87,21 @@ def test_pipelines_command_lists_names_and_descriptions(monkeypatch, capsys) -> 
     for f in (REPO / "pipelines").glob("*.toml"):
         desc = tomllib.loads(f.read_text())["pipeline"]["description"]
         assert f.stem in out and desc in " ".join(out.split()), f
+
+
+@pytest.mark.parametrize("jobs", ["0", "-1", "two", "1.5"])
+def test_bad_jobs_is_one_error_line(tmp_path, monkeypatch, capsys, fake_tasks, jobs) -> None:
+    s = make_session(tmp_path / "s", seed=1)
+    code, _out, err = _kinlog(monkeypatch, capsys, "run", "paper", str(s), "--jobs", jobs)
+    assert code == 1 and err.startswith("error: --jobs: give a number of steps at a time") and repr(jobs) in err
+    assert sorted(p.name for p in s.iterdir()) == ["raw.mcap"]
+
+
+@pytest.mark.parametrize("jobs", ["1", "2", "auto"])
+def test_jobs_run_the_same_steps(tmp_path, monkeypatch, capsys, fake_tasks, jobs) -> None:
+    s = make_session(tmp_path / "s", seed=1)
+    code, out, _ = _kinlog(monkeypatch, capsys, "run", "paper", str(s), "--jobs", jobs)
+    assert code == 0 and "9 ran, 0 skipped" in out
+    steps = [st["stage"] for st in json.loads((s / "run.json").read_text())["last_run"]["stages"]]
+    assert steps == ["clean", "align", "fuse", "clean.initial", "align.initial", "fuse.awf", "fuse.ro-af",
+                     "fuse.ro-awf", "report"]
