@@ -145,8 +145,8 @@ class _Run:
                 if not self.workers:
                     break
                 self._collect(self._wait())
-        except BaseException:  # Ctrl-C, SIGTERM, or a failure of the runner itself: stop the children
-            self._stop()
+        except BaseException as err:  # Ctrl-C, SIGTERM, or a failure of the runner itself: stop the children
+            self._stop(interrupted=not isinstance(err, Exception))
             raise
         finally:
             self.selector.close()
@@ -218,9 +218,10 @@ class _Run:
             os.close(w.fd)
             w.fd = None
 
-    def _stop(self) -> None:
+    def _stop(self, *, interrupted: bool) -> None:
         """SIGTERM to the running children, wait for them (SIGKILL after ``STOP_WAIT_S``), remove
-        their temporaries, and report finished the steps whose files they had renamed into place."""
+        their temporaries, and (``interrupted``) report finished the steps whose files they had
+        renamed into place."""
         live = [w for w in self.workers.values() if w.status is None]
         for w in live:
             _signal(w.pid, signal.SIGTERM)
@@ -229,7 +230,7 @@ class _Run:
             self._close(w)  # a child still sending its result gets EPIPE and ends
             _reap(w.pid, deadline)
         remove_stale_temporaries(self.walk.sdir)
-        for w in sorted(self.workers.values(), key=lambda w: w.index):
+        for w in sorted(self.workers.values(), key=lambda w: w.index) if interrupted else ():
             self.walk.written_anyway(self.steps[w.index], w.before)
         self.workers.clear()
 
