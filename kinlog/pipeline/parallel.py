@@ -12,8 +12,9 @@ of steps after it starts first (ties in step order).
 
 The runner's process only decides and waits: it judges each step's freshness when the steps
 before it are done (``_Walk.begin``, as the sequential walk does), imports the modules the
-step's task will need (``runner.import_task_modules``: once here rather than in every worker)
-and checks its input files (``kinlog.io.peek.verify_file``, which also hashes them), and forks
+step's task will need (``runner.import_task_modules``: once here rather than in every worker;
+those of the steps to come while fewer than N workers run, off the critical path) and checks
+its input files (``kinlog.io.peek.verify_file``, which also hashes them), and forks
 a child for the step (``os.fork``: the child starts with all of that and with the runner's
 decoded series, ``kinlog.io.cache``). The child runs the task, which writes its files as in
 the sequential walk (atomic renames), and sends back its summary, its wall and CPU time and
@@ -144,6 +145,10 @@ class _Run:
                 self._start_ready()
                 if not self.workers:
                     break
+                if len(self.workers) < self.jobs:  # a core to spare: the imports of the steps to come
+                    for i in self.order:
+                        if self.results[i] is None and i not in self.workers:
+                            self.walk.preload(self.steps[i])
                 self._collect(self._wait())
         except BaseException as err:  # Ctrl-C, SIGTERM, or a failure of the runner itself: stop the children
             self._stop(interrupted=not isinstance(err, Exception))
