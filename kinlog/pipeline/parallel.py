@@ -145,7 +145,7 @@ class _Run:
                 self._start_ready()
                 if not self.workers:
                     break
-                if len(self.workers) < self.jobs:  # a core to spare: the imports of the steps to come
+                if len(self.workers) < self.jobs and not self.failures:  # a core to spare: the steps to come's imports
                     for i in self.order:
                         if self.results[i] is None and i not in self.workers:
                             self.walk.preload(self.steps[i])
