@@ -126,8 +126,9 @@ def _run(sdir: Path, jobs: int, **kw: object):
 
 def _files(sdir: Path) -> dict[str, bytes]:
     """The session's files by name (not run.json, whose timings differ, nor the lock and markers)."""
+    skip = {"run.json", ".kinlog.lock", "RENDEZVOUS"}
     return {p.name: p.read_bytes() for p in sorted(sdir.iterdir())
-            if p.is_file() and p.name not in {"run.json", ".kinlog.lock", "RENDEZVOUS"} and not p.name.endswith(".started")}
+            if p.is_file() and p.name not in skip and not p.name.endswith(".started")}
 
 
 def _two_sessions(tmp_path: Path, seed: int) -> tuple[Path, Path]:
