@@ -63,8 +63,9 @@ def run(
     calibration: Path | None = typer.Option(None, "--calibration", help="rig calibration JSON (kinlog calibrate) "
                                             "for align's transforms; overrides \\[align] calibration"),
     reference: str | None = typer.Option(None, "--reference", help=_REFERENCE_HELP),
-    jobs: str = typer.Option("auto", "--jobs", "-j", help="steps run at the same time, each in a worker process "
-                             "(auto = 2 where 2+ CPUs are free to use, else 1; 1 = one after the other)"),
+    jobs: str = typer.Option("1", "--jobs", "-j", help="steps run at the same time, each in a worker process "
+                             "(1, the default = one after the other; auto = 2 where 2+ CPUs are free to use; "
+                             "the default pipeline's steps mostly wait for each other, so 2 gains little)"),
 ) -> None:
     """Run clean -> align -> fuse -> report over one session; up-to-date stages are skipped."""
     from kinlog.pipeline.runner import run_session

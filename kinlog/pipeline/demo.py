@@ -61,7 +61,7 @@ class DemoResult:
 
 def run_demo(out: Path | None = None, *, force: bool = False, jobs: int | None = None) -> DemoResult:
     """Copy the demo recording into a fresh folder, run the default pipeline and the report
-    (``jobs`` steps at a time, ``run_session``; None: ``kinlog.pipeline.parallel.default_jobs``).
+    (``jobs`` steps at a time, ``run_session``; None: 1, one after the other, as ``kinlog run``).
 
     Raises:
         InputError: the demo recording or the default pipeline is not shipped.
@@ -69,7 +69,6 @@ def run_demo(out: Path | None = None, *, force: bool = False, jobs: int | None =
         KinlogError: whatever a stage raises.
     """
     from kinlog.pipeline.config import load_pipeline
-    from kinlog.pipeline.parallel import default_jobs
     from kinlog.pipeline.runner import run_session
     from kinlog.viz.blueprint import BLUEPRINT_FILE, save_blueprint, view_command
 
@@ -79,7 +78,7 @@ def run_demo(out: Path | None = None, *, force: bool = False, jobs: int | None =
     shutil.copyfile(raw, folder / "raw.mcap")
     if raw.with_suffix(".rrd").is_file():  # the recording's own /raw log, when shipped with it
         shutil.copyfile(raw.with_suffix(".rrd"), folder / "raw.rrd")
-    run = run_session(pipeline, folder, force=force, jobs=jobs or default_jobs())
+    run = run_session(pipeline, folder, force=force, jobs=jobs or 1)
     bp = save_blueprint(folder / BLUEPRINT_FILE)
     files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
     report = Path(run.report_json) if run.report_json else (folder / "report.json")
