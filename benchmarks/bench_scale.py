@@ -133,10 +133,15 @@ def bench_ratios(seconds: float, repeat: int) -> list[dict]:
 # --- the report against session length ------------------------------------------------------
 
 CHILD = """
-import json, resource, sys, time
+import json, os, resource, sys, time
 from pathlib import Path
 session, what = Path(sys.argv[1]), sys.argv[2]
-c0, w0 = time.process_time(), time.perf_counter()
+
+def cpu():  # this process and its waited-for children (the chunked report's forked workers)
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+c0, w0 = cpu(), time.perf_counter()
 if what == "report":
     from kinlog.report import write_report
     write_report(session, figures=True, rrd=True, pipeline="default")
@@ -148,7 +153,7 @@ else:
     run_session(pl, session, force=True, rrd=True)
 # VmHWM, not ru_maxrss: a forked child's ru_maxrss starts at its parent's RSS and survives exec
 hwm = [int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmHWM:")]
-print(json.dumps({"cpu": time.process_time() - c0, "wall": time.perf_counter() - w0,
+print(json.dumps({"cpu": cpu() - c0, "wall": time.perf_counter() - w0,
                   "rss_mb": (hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024}))
 """
 
