@@ -103,7 +103,10 @@ def test_recover_truncated_at_every_cut(tmp_path, rng):
         except InputError as err:
             assert "no complete message" in str(err)
             continue
-        got = read_raw(fixed)["kinect1"] if "/kinect/kinect1/body" in Recording(fixed).channels else None
+        # a cut between the first chunk (schemas, channels, the info message) and the first body
+        # chunk recovers the body channel with no message: 0 frames, not a readable series
+        body = Recording(fixed).channels.get("/kinect/kinect1/body")
+        got = read_raw(fixed)["kinect1"] if body is not None and body.count > 0 else None
         n = got.n_frames if got is not None else 0
         assert n >= previous  # more bytes never recover fewer frames
         previous = n
