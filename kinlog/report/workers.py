@@ -60,6 +60,21 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _return_free_heap() -> None:
+    """Give the parent's freed heap back to the system before forking (glibc's ``malloc_trim``;
+    nothing elsewhere): what earlier steps of a run freed would otherwise stay in the parent's
+    pages while each worker builds its own, and the run's memory would be the sum."""
+    import gc
+
+    gc.collect()
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc
+        pass
+
+
 def ordered_map(fn: Callable[[int], Any], n: int, workers: int) -> Iterator[Any]:
     """``fn(i)`` for i in 0 .. n - 1, yielded in order; in ``min(workers, n)`` forked processes
     when that is more than one (an exception of ``fn`` is raised here)."""
@@ -69,6 +84,7 @@ def ordered_map(fn: Callable[[int], Any], n: int, workers: int) -> Iterator[Any]
             yield fn(i)
         return
     _FN = fn
+    _return_free_heap()
     try:
         with multiprocessing.get_context("fork").Pool(min(workers, n), initializer=_ignore_sigint) as pool:
             yield from pool.imap(_call, range(n))
